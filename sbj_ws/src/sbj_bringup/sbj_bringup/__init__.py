@@ -1,0 +1,1 @@
+"""Bring-up of the SBJ graph: parameter files, launch files, the demo."""

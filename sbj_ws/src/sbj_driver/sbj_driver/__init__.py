@@ -1,0 +1,1 @@
+"""Hardware driver of the SBJ over CANopen."""

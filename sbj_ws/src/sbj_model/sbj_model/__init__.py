@@ -1,0 +1,1 @@
+"""The SBJ model: dynamics, juggling constraints and the nominal optimal control problem."""

@@ -1,0 +1,1 @@
+"""Lookup tables, deviation detection and the juggling commander of the SBJ."""

@@ -1,0 +1,1 @@
+"""Simulator of the SBJ: plant, ball, sensors and pushes."""
