@@ -10,6 +10,11 @@ python=${PYTHON:-python3.11}
 
 say() { printf '[setup] %s\n' "$*"; }
 
+# One setup at a time in this checkout (two colcon builds in one build folder corrupt it).
+mkdir -p "$root/.stamps"
+exec 9>"$root/.stamps/setup.lock"
+flock 9
+
 if [ -f /opt/ros/jazzy/setup.bash ]; then
     ros_mode=system
     requirements=("$root/requirements/python.in")
