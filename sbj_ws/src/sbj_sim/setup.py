@@ -18,6 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'ball_stability = sbj_sim.ball_stability:main',
             'sim_node = sbj_sim.sim_node:main',
         ],
     },
