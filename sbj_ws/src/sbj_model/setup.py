@@ -21,6 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'plot_nominal = sbj_model.plot_nominal:main',
         ],
     },
 )
