@@ -21,6 +21,7 @@ setup(
             'deviation_node = sbj_planner.deviation_node:main',
             'table_server = sbj_planner.table_server:main',
             'commander_node = sbj_planner.commander_node:main',
+            'build_tables = sbj_planner.build_tables:main',
         ],
     },
 )

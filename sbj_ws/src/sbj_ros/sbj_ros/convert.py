@@ -70,3 +70,30 @@ def paddle_trajectory(start_s: float, t: Sequence[float], positions: Sequence[fl
         points.append(point)
     msg.points = points
     return msg
+
+
+def plan_trajectory(start_s: float, t_abs: Sequence[float], z: Sequence[float],
+                    z_dot: Sequence[float], z_ddot: Sequence[float]) -> JointTrajectory:
+    """Return a paddle JointTrajectory of knots at absolute times, stamped start_s."""
+    return paddle_trajectory(start_s, [t - start_s for t in t_abs], z, z_dot, z_ddot)
+
+
+def trajectory_knots(msg: JointTrajectory) -> tuple[float, list[float], list[float],
+                                                    list[float], list[float]] | str:
+    """Return (start, t relative, z, z', z'') of a paddle trajectory, or why it is unusable."""
+    if list(msg.joint_names) != [PADDLE_JOINT]:
+        return f'joint_names must be [{PADDLE_JOINT!r}], got {list(msg.joint_names)}'
+    t: list[float] = []
+    z: list[float] = []
+    v: list[float] = []
+    a: list[float] = []
+    for k, point in enumerate(msg.points):
+        if len(point.positions) != 1 or len(point.velocities) != 1:
+            return f'point {k} needs one position and one velocity'
+        t.append(point.time_from_start.sec + point.time_from_start.nanosec * 1e-9)
+        z.append(point.positions[0])
+        v.append(point.velocities[0])
+        a.append(point.accelerations[0] if len(point.accelerations) == 1 else math.nan)
+    if len(t) < 2:
+        return f'a trajectory needs at least two points, got {len(t)}'
+    return to_seconds(msg.header.stamp), t, z, v, a

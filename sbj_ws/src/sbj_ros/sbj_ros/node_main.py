@@ -3,20 +3,33 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from sbj_model import ModelError
 
 NAMESPACE = '/sbj'
 
 
+class StartupError(Exception):
+    """A node cannot start with the parameters it was given; the message says why."""
+
+
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Create the node, spin it until SIGINT/SIGTERM or an external shutdown, clean up."""
+    """Create the node, spin it until SIGINT/SIGTERM or an external shutdown, clean up.
+
+    A node that cannot start (bad parameter file, bad value) prints why and exits 1.
+    """
     rclpy.init(args=args)
     node: Node | None = None
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except (StartupError, ModelError, ValueError, OSError) as err:
+            print(f'[ERROR] cannot start: {err}', file=sys.stderr)
+            return 1
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -18,11 +18,21 @@ _TYPES = {
     str: ParameterType.PARAMETER_STRING,
 }
 
+Value = bool | int | float | str | list[float] | list[str]
+
+
+def _parameter_type(default: Value) -> int:
+    if isinstance(default, list):
+        if default and all(isinstance(v, str) for v in default):
+            return ParameterType.PARAMETER_STRING_ARRAY
+        return ParameterType.PARAMETER_DOUBLE_ARRAY
+    return _TYPES[type(default)]
+
 
 def declare(
     node: Node,
     name: str,
-    default: bool | int | float | str,
+    default: Value,
     description: str,
     *,
     low: float | None = None,
@@ -34,7 +44,7 @@ def declare(
     """Declare one typed parameter; a range is given by both low and high."""
     descriptor = ParameterDescriptor(
         description=description,
-        type=_TYPES[type(default)],
+        type=_parameter_type(default),
         read_only=read_only,
         additional_constraints=additional_constraints,
     )

@@ -1,0 +1,89 @@
+"""Start-up: find the pendulum's peak and plan the approach to the first strike (pure)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sbj_model import (
+    ModelParams,
+    integrate_constant_control,
+    juggling_constants,
+    striking_acceleration,
+    transition_problem,
+)
+
+from sbj_planner.cycle import PaddlePlan, ScheduledImpact
+from sbj_planner.deviation import LEFT, RIGHT, StateSample
+
+
+@dataclass(frozen=True)
+class Peak:
+    """A turning point of the pendulum: time [s], side, angle [rad]."""
+
+    t: float
+    side: int
+    phi: float
+
+
+class PeakDetector:
+    """Finds turning points (phi' changing sign) in a stream of samples."""
+
+    def __init__(self, min_amplitude: float) -> None:
+        self.min_amplitude = min_amplitude
+        self._last: StateSample | None = None
+
+    def add(self, sample: StateSample) -> Peak | None:
+        """Feed one sample; return the peak it completes, if any."""
+        last, self._last = self._last, sample
+        if last is None or sample.t <= last.t:
+            return None
+        if last.phi_dot == sample.phi_dot or (last.phi_dot > 0.0) == (sample.phi_dot > 0.0):
+            return None
+        s = last.phi_dot / (last.phi_dot - sample.phi_dot)
+        t = last.t + s * (sample.t - last.t)
+        phi = last.phi + s * (sample.phi - last.phi)
+        if abs(phi) < self.min_amplitude:
+            return None
+        return Peak(t, LEFT if phi > 0.0 else RIGHT, phi)
+
+
+@dataclass(frozen=True)
+class Approach:
+    """The first impact and the paddle motion that reaches its strike."""
+
+    first_impact: ScheduledImpact
+    transition: PaddlePlan
+    predicted_error: tuple[float, float]
+
+
+def plan_approach(params: ModelParams, amplitude: float, peak: Peak,
+                  peak_state: np.ndarray, *, n_intervals: int = 60,
+                  solver: str = 'fatrop') -> Approach:
+    """Plan from a measured peak to a first strike one period later, on the same side.
+
+    The pendulum swings freely (paddle held) for t_F + tau after the peak; from the predicted
+    state there the relaxed problem (27) moves the paddle from rest to the strike's start
+    state while pulling the pendulum toward the nominal swing. One full half-swing of slack
+    leaves the solver a whole second, however loaded the machine.
+    """
+    constants = juggling_constants(params, amplitude)
+    tau = params.tau
+    free = integrate_constant_control(params, peak_state, 0.0,
+                                      constants.flight_time + tau)
+    start = free.states[-1].copy()
+    # The problem is written for the swing from the LEFT; mirror a swing from the right.
+    side_after = -peak.side
+    if side_after == RIGHT:
+        start[0:2] *= -1.0
+    problem = transition_problem(params, amplitude, relaxed=True, n_intervals=n_intervals,
+                                 solver=solver)  # type: ignore[arg-type]
+    solution = problem.solve(start)
+    if not solution.success:
+        raise RuntimeError(f'the approach problem did not solve ({solution.return_status})')
+    t0 = peak.t + constants.flight_time + tau
+    first = ScheduledImpact(0, peak.t + 2.0 * constants.flight_time, peak.side, amplitude)
+    plan = PaddlePlan(t0 + solution.t, solution.states[:, 2].copy(),
+                      solution.states[:, 3].copy(),
+                      np.append(solution.controls, striking_acceleration(params)))
+    return Approach(first, plan, solution.final_error)

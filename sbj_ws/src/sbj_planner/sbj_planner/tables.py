@@ -1,0 +1,207 @@
+"""Lookup tables of Section IV: build (27)/(22) over the deviation grid, store, load, select.
+
+Building route. Detecting that (22) is infeasible costs a solver many iterations, so every
+entry solves the relaxed problem (27) first: it always has a solution (only the final paddle
+state is constrained). If (22) were feasible, its optimum J22 would be a candidate for (27), so
+the optimum of (27) has Q_f-weighted final error e^T Q_f e <= J22 <= u_max^2 (t_F - 2 tau). An
+entry whose (27) error exceeds that bound is therefore proven relaxed without ever trying
+(22). Below the bound, (22) is solved warm-started from the (27) solution (a few iterations);
+if it converges the entry is exact, otherwise the (27) solution is kept and marked relaxed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import dataclasses
+import math
+import os
+from pathlib import Path
+import time
+from typing import Any
+
+import numpy as np
+from sbj_model import (
+    Q_F_DEG,
+    ModelParams,
+    TransitionSolution,
+    juggling_constants,
+    params_hash,
+    state_after_strike,
+    transition_problem,
+)
+
+from sbj_planner.errors import TableBuildError, TableFileError
+from sbj_planner.ladder import PAPER_AMPLITUDES_DEG
+from sbj_planner.table_store import (
+    LEFT,
+    RIGHT,
+    AmplitudeTable,
+    DeviationGrid,
+    TableEntry,
+    load_table,
+    table_file_name,
+)
+
+__all__ = [
+    'LEFT', 'PAPER_AMPLITUDES_DEG', 'RIGHT', 'AmplitudeTable', 'BuildSettings', 'DeviationGrid',
+    'TableEntry', 'build', 'default_table_dir', 'load', 'table_path',
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class BuildSettings:
+    """How a table is built; stored in the file so a table says how it was made."""
+
+    n_intervals: int = 60
+    substeps: int = 1
+    solver: str = 'fatrop'
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return the settings as a JSON-ready mapping."""
+        return dataclasses.asdict(self)
+
+
+def weighted_error(error: Sequence[float]) -> float:
+    """Return e^T Q_f e with e in deg and deg/s, eq. (28)."""
+    e_deg = np.degrees(np.asarray(error, dtype=float))
+    return float(Q_F_DEG[0] * e_deg[0] ** 2 + Q_F_DEG[1] * e_deg[1] ** 2)
+
+
+def default_table_dir(params: ModelParams) -> Path:
+    """Return the user cache folder for tables of these parameters."""
+    cache = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache')
+    return cache / 'sbj' / 'tables' / params_hash(params)[:16]
+
+
+def table_path(directory: Path, amplitude_rad: float) -> Path:
+    """Return the file of one amplitude's table in a folder."""
+    return Path(directory) / table_file_name(amplitude_rad)
+
+
+def load(path: Path, params: ModelParams) -> AmplitudeTable:
+    """Load a table and refuse it unless it was built for these parameters."""
+    return load_table(path, params_hash(params))
+
+
+def _max_abs(values: np.ndarray) -> float:
+    return float(np.max(np.abs(values))) if values.size else 0.0
+
+
+def build(params: ModelParams, amplitude_rad: float, *,
+          grid: DeviationGrid | None = None, settings: BuildSettings | None = None,
+          progress: Callable[[int, int], None] | None = None) -> AmplitudeTable:
+    """Build one amplitude's table; raise TableBuildError naming any entry that fails."""
+    grid = grid or DeviationGrid.uniform()
+    settings = settings or BuildSettings()
+    started = time.perf_counter()
+    options = {'n_intervals': settings.n_intervals, 'substeps': settings.substeps,
+               'solver': settings.solver}
+    exact_problem = transition_problem(params, amplitude_rad, relaxed=False, **options)
+    relaxed_problem = transition_problem(params, amplitude_rad, relaxed=True, **options)
+    constants = juggling_constants(params, amplitude_rad)
+    nominal = exact_problem.solve(constants.state_after_left_strike)
+    if not nominal.success:
+        raise TableBuildError(
+            f'amplitude {math.degrees(amplitude_rad):g} deg: the nominal problem (22) did not '
+            f'solve ({nominal.return_status})')
+    na, nb = grid.shape
+    n = settings.n_intervals
+    t = np.zeros((na, nb, n + 1))
+    states = np.zeros((na, nb, n + 1, 4))
+    controls = np.zeros((na, nb, n))
+    relaxed = np.zeros((na, nb), dtype=bool)
+    final_error = np.zeros((na, nb, 2))
+    start_error = np.zeros((na, nb, 2))
+    cost = np.zeros((na, nb))
+    status = np.full((na, nb), '', dtype='U32')
+    solve_time = np.zeros((na, nb))
+    bound = params.u_max**2 * constants.transition_duration
+    failures: list[str] = []
+    # Sweep in a serpentine so each solve is warm-started from its grid neighbour.
+    order = [(a, b if a % 2 == 0 else nb - 1 - b) for a in range(na) for b in range(nb)]
+    warm = None
+    for done, (a, b) in enumerate(order, start=1):
+        impact_state = constants.impact_state_left + np.array(
+            [grid.delta_phi[a], grid.delta_phi_dot[b], 0.0, 0.0])
+        start = state_after_strike(params, impact_state)
+        entry_started = time.perf_counter()
+        relaxed_solution = relaxed_problem.solve(start, warm_start=warm)
+        if not relaxed_solution.success:
+            relaxed_solution = relaxed_problem.solve(start)
+        chosen: TransitionSolution | None = None
+        is_relaxed = True
+        if relaxed_solution.success:
+            warm = relaxed_solution.warm_start
+            if weighted_error(relaxed_solution.final_error) <= bound:
+                exact = exact_problem.solve(start)
+                if exact.success:
+                    chosen, is_relaxed = exact, False
+            if chosen is None:
+                chosen = relaxed_solution
+        elapsed = time.perf_counter() - entry_started
+        if chosen is None:
+            failures.append(f'({a}, {b}): {relaxed_solution.return_status}')
+        else:
+            t[a, b] = chosen.t
+            states[a, b] = chosen.states
+            controls[a, b] = chosen.controls
+            relaxed[a, b] = is_relaxed
+            final_error[a, b] = chosen.final_error
+            cost[a, b] = chosen.cost
+            status[a, b] = chosen.return_status[:32]
+        start_error[a, b] = start[:2] - constants.state_after_left_strike[:2]
+        solve_time[a, b] = elapsed
+        if progress is not None:
+            progress(done, na * nb)
+    if failures:
+        raise TableBuildError(
+            f'amplitude {math.degrees(amplitude_rad):g} deg: neither (22) nor (27) solved at '
+            f'grid indices (a, b) {", ".join(failures)}')
+    return AmplitudeTable(
+        amplitude=float(amplitude_rad), params_hash=params_hash(params), grid=grid,
+        settings=settings.as_dict(), t=t, states=states, controls=controls, relaxed=relaxed,
+        final_error=final_error, start_error=start_error, cost=cost, status=status,
+        solve_time_s=solve_time, nominal_t=nominal.t.copy(),
+        nominal_states=nominal.states.copy(), nominal_controls=nominal.controls.copy(),
+        build_time_s=time.perf_counter() - started)
+
+
+@dataclasses.dataclass(frozen=True)
+class TableSummary:
+    """Per-amplitude figures of a build, as the CLI's summary table prints them."""
+
+    amplitude_deg: float
+    exact: int
+    relaxed: int
+    worst_final_error_deg: float
+    worst_final_error_deg_s: float
+    max_abs_u: float
+    z_p_min: float
+    z_p_max: float
+    median_entry_s: float
+    seconds: float
+
+    @classmethod
+    def of(cls, table: AmplitudeTable) -> TableSummary:
+        """Summarise one table."""
+        z = table.states[..., 2]
+        return cls(
+            amplitude_deg=math.degrees(table.amplitude),
+            exact=int(np.count_nonzero(~table.relaxed)),
+            relaxed=int(np.count_nonzero(table.relaxed)),
+            worst_final_error_deg=math.degrees(_max_abs(table.final_error[..., 0])),
+            worst_final_error_deg_s=math.degrees(_max_abs(table.final_error[..., 1])),
+            max_abs_u=_max_abs(table.controls), z_p_min=float(z.min()), z_p_max=float(z.max()),
+            median_entry_s=float(np.median(table.solve_time_s)), seconds=table.build_time_s)
+
+
+def load_or_none(directory: Path, params: ModelParams, amplitude_rad: float
+                 ) -> tuple[AmplitudeTable | None, str]:
+    """Return a folder's table for one amplitude, or None and why it cannot be used."""
+    path = table_path(directory, amplitude_rad)
+    if not path.exists():
+        return None, f'{path}: missing'
+    try:
+        return load(path, params), ''
+    except TableFileError as err:
+        return None, str(err)
