@@ -118,10 +118,13 @@ class TransitionSolution:
             array.setflags(write=False)
 
 
-def _solver_options(solver: str, n_constraints: int, *, warm: bool) -> dict[str, Any]:
+def _solver_options(solver: str, n_constraints: int, *, warm: bool,
+                    max_iter: int | None = None) -> dict[str, Any]:
     if solver == 'ipopt':
         ipopt: dict[str, Any] = {'print_level': 0, 'sb': 'yes', 'tol': _TOLERANCE,
                                  'constr_viol_tol': _TOLERANCE}
+        if max_iter is not None:
+            ipopt['max_iter'] = max_iter
         if warm:
             # Start from the given primal-dual point close to the central path.
             ipopt.update({'warm_start_init_point': 'yes', 'mu_init': 1e-6,
@@ -130,6 +133,8 @@ def _solver_options(solver: str, n_constraints: int, *, warm: bool) -> dict[str,
         return {'print_time': False, 'ipopt': ipopt}
     if solver == 'fatrop':
         fatrop: dict[str, Any] = {'print_level': 0, 'tol': _TOLERANCE}
+        if max_iter is not None:
+            fatrop['max_iter'] = max_iter
         if warm:
             # fatrop has no warm_start_init_point; a small initial barrier and bound push keep
             # it near x0 (measured: a re-solve in 4 instead of 10 iterations, a neighbouring
@@ -172,16 +177,19 @@ class _CompiledNlp:
         self.lbg = np.zeros(nlp['g'].numel())
         self.ubg = self.lbg.copy()
         self.guess = guess
-        self._solvers: dict[bool, ca.Function] = {}
+        self._solvers: dict[tuple[bool, int | None], ca.Function] = {}
         self.solver(warm=False)
 
-    def solver(self, *, warm: bool) -> ca.Function:
+    def solver(self, *, warm: bool, max_iter: int | None = None) -> ca.Function:
         """Return the solver instance, building it on first use."""
-        if warm not in self._solvers:
-            options = _solver_options(self.solver_name, self._nlp['g'].numel(), warm=warm)
-            name = f'sbj_transition_{self.solver_name}{"_warm" if warm else ""}'
-            self._solvers[warm] = ca.nlpsol(name, self.solver_name, self._nlp, options)
-        return self._solvers[warm]
+        key = (warm, max_iter)
+        if key not in self._solvers:
+            options = _solver_options(self.solver_name, self._nlp['g'].numel(), warm=warm,
+                                      max_iter=max_iter)
+            name = (f'sbj_transition_{self.solver_name}{"_warm" if warm else ""}'
+                    f'{"" if max_iter is None else f"_{max_iter}"}')
+            self._solvers[key] = ca.nlpsol(name, self.solver_name, self._nlp, options)
+        return self._solvers[key]
 
 
 @functools.lru_cache(maxsize=32)
@@ -289,9 +297,12 @@ class TransitionProblem:
         guess_array: FloatArray = np.asarray(guess, dtype=np.float64).ravel()
         return np.clip(guess_array, self._nlp.lbx, self._nlp.ubx)
 
-    def solve(self, initial_state: ArrayLike, warm_start: WarmStart | None = None
-              ) -> TransitionSolution:
-        """Solve from initial_state (the state at t_i,l^+), optionally warm-started."""
+    def solve(self, initial_state: ArrayLike, warm_start: WarmStart | None = None, *,
+              max_iter: int | None = None) -> TransitionSolution:
+        """Solve from initial_state (the state at t_i,l^+), optionally warm-started.
+
+        max_iter caps the solver's iterations (a capped solve that stops reports FAILED).
+        """
         p = self.parameter_vector(initial_state)
         args: dict[str, Any] = {'p': p, 'lbx': self._nlp.lbx, 'ubx': self._nlp.ubx,
                                 'lbg': self._nlp.lbg, 'ubg': self._nlp.ubg}
@@ -301,7 +312,7 @@ class TransitionProblem:
             args['x0'] = warm_start.x
             args['lam_x0'] = warm_start.lam_x
             args['lam_g0'] = warm_start.lam_g
-        solver = self._nlp.solver(warm=warm_start is not None)
+        solver = self._nlp.solver(warm=warm_start is not None, max_iter=max_iter)
         started = time.perf_counter()
         result = solver(**args)
         elapsed = time.perf_counter() - started

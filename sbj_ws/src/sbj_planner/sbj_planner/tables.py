@@ -1,12 +1,15 @@
 """Lookup tables of Section IV: build (27)/(22) over the deviation grid, store, load, select.
 
-Building route. Detecting that (22) is infeasible costs a solver many iterations, so every
-entry solves the relaxed problem (27) first: it always has a solution (only the final paddle
-state is constrained). If (22) were feasible, its optimum J22 would be a candidate for (27), so
-the optimum of (27) has Q_f-weighted final error e^T Q_f e <= J22 <= u_max^2 (t_F - 2 tau). An
-entry whose (27) error exceeds that bound is therefore proven relaxed without ever trying
-(22). Below the bound, (22) is solved warm-started from the (27) solution (a few iterations);
-if it converges the entry is exact, otherwise the (27) solution is kept and marked relaxed.
+Building route. Entries are solved in a serpentine over the grid, each warm-started from
+its neighbour. (22) is tried first with a small iteration cap: from a neighbour's solution it
+converges in a handful of iterations when it is feasible, so most entries cost one short solve.
+Where that fails, the relaxed problem (27) is solved; it always has a solution (only the final
+paddle state is constrained). Proving (22) infeasible by running a solver to its end costs
+many iterations, so (27) decides: if (22) were feasible, its optimum J22 would be a candidate
+for (27), so the optimum of (27) has Q_f-weighted final error e^T Q_f e <= J22 <=
+u_max^2 (t_F - 2 tau). An entry whose (27) error exceeds that bound is proven relaxed. Below
+the bound (22) gets one full cold solve; only if that fails too is the entry relaxed. No entry
+is marked relaxed while (22) might still have a solution the capped attempt missed.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ import numpy as np
 from sbj_model import (
     Q_F_DEG,
     ModelParams,
+    TransitionProblem,
     TransitionSolution,
+    WarmStart,
     juggling_constants,
     params_hash,
     state_after_strike,
@@ -55,6 +60,8 @@ class BuildSettings:
     n_intervals: int = 60
     substeps: int = 1
     solver: str = 'fatrop'
+    #: iteration cap of the first, warm-started attempt at (22)
+    quick_iterations: int = 25
 
     def as_dict(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready mapping."""
@@ -81,6 +88,27 @@ def table_path(directory: Path, amplitude_rad: float) -> Path:
 def load(path: Path, params: ModelParams) -> AmplitudeTable:
     """Load a table and refuse it unless it was built for these parameters."""
     return load_table(path, params_hash(params))
+
+
+def _solve_entry(exact_problem: TransitionProblem, relaxed_problem: TransitionProblem,
+                 start: np.ndarray, warm_exact: WarmStart | None,
+                 warm_relaxed: WarmStart | None, bound: float, quick_iterations: int
+                 ) -> tuple[TransitionSolution | None, bool, str]:
+    """Return (solution, relaxed, why none) for one grid entry, by the route of the module."""
+    quick = exact_problem.solve(start, warm_start=warm_exact, max_iter=quick_iterations)
+    if quick.success:
+        return quick, False, ''
+    relaxed_solution = relaxed_problem.solve(start, warm_start=warm_relaxed)
+    if not relaxed_solution.success and warm_relaxed is not None:
+        relaxed_solution = relaxed_problem.solve(start)
+    if relaxed_solution.success and weighted_error(relaxed_solution.final_error) > bound:
+        return relaxed_solution, True, ''
+    full = exact_problem.solve(start)
+    if full.success:
+        return full, False, ''
+    if relaxed_solution.success:
+        return relaxed_solution, True, ''
+    return None, True, (f'(22) {full.return_status}, (27) {relaxed_solution.return_status}')
 
 
 def _max_abs(values: np.ndarray) -> float:
@@ -119,29 +147,24 @@ def build(params: ModelParams, amplitude_rad: float, *,
     failures: list[str] = []
     # Sweep in a serpentine so each solve is warm-started from its grid neighbour.
     order = [(a, b if a % 2 == 0 else nb - 1 - b) for a in range(na) for b in range(nb)]
-    warm = None
+    warm_exact = nominal.warm_start
+    warm_relaxed = None
     for done, (a, b) in enumerate(order, start=1):
         impact_state = constants.impact_state_left + np.array(
             [grid.delta_phi[a], grid.delta_phi_dot[b], 0.0, 0.0])
         start = state_after_strike(params, impact_state)
         entry_started = time.perf_counter()
-        relaxed_solution = relaxed_problem.solve(start, warm_start=warm)
-        if not relaxed_solution.success:
-            relaxed_solution = relaxed_problem.solve(start)
-        chosen: TransitionSolution | None = None
-        is_relaxed = True
-        if relaxed_solution.success:
-            warm = relaxed_solution.warm_start
-            if weighted_error(relaxed_solution.final_error) <= bound:
-                exact = exact_problem.solve(start)
-                if exact.success:
-                    chosen, is_relaxed = exact, False
-            if chosen is None:
-                chosen = relaxed_solution
+        chosen, is_relaxed, why = _solve_entry(
+            exact_problem, relaxed_problem, start, warm_exact, warm_relaxed, bound,
+            settings.quick_iterations)
         elapsed = time.perf_counter() - entry_started
         if chosen is None:
-            failures.append(f'({a}, {b}): {relaxed_solution.return_status}')
+            failures.append(f'({a}, {b}): {why}')
         else:
+            if is_relaxed:
+                warm_relaxed = chosen.warm_start
+            else:
+                warm_exact = chosen.warm_start
             t[a, b] = chosen.t
             states[a, b] = chosen.states
             controls[a, b] = chosen.controls
