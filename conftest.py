@@ -3,13 +3,37 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+import fcntl
 import os
+from pathlib import Path
+import tempfile
 import time
+from typing import IO
 
 import pytest
 
-# One domain per pytest process, so parallel runs on one machine never see each other.
-os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 90)
+
+def _claim_domain() -> tuple[int, IO[str]]:
+    """Claim a free ROS domain for this pytest process (held until the process ends)."""
+    folder = Path(tempfile.gettempdir()) / 'sbj_ros_domains'
+    folder.mkdir(exist_ok=True)
+    start = os.getpid() % 90
+    for offset in range(90):
+        domain = 10 + (start + offset) % 90
+        handle = (folder / f'{domain}.lock').open('w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return domain, handle
+    raise RuntimeError(f'all ROS domains 10..99 are claimed by other test runs ({folder})')
+
+
+# One domain per pytest process, so parallel runs on one machine never see each other; the
+# lock is released when the process exits. Subprocesses inherit the variables.
+_DOMAIN, _DOMAIN_LOCK = _claim_domain()
+os.environ['ROS_DOMAIN_ID'] = str(_DOMAIN)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 

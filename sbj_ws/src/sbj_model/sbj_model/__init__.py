@@ -45,6 +45,8 @@ from sbj_model.model import (
 from sbj_model.ocp import (
     DEFAULT_INTERVALS,
     DEFAULT_SUBSTEPS,
+    PLANNING_ACCELERATION_RESERVE,
+    PLANNING_STROKE_RESERVE,
     Q_F_DEG,
     SOLVERS,
     NominalTrajectory,
@@ -53,6 +55,7 @@ from sbj_model.ocp import (
     TransitionSolution,
     WarmStart,
     nominal_trajectory,
+    planning_acceleration_limit,
     transition_problem,
 )
 from sbj_model.params import (
@@ -72,6 +75,8 @@ __all__ = [
     'DYNAMICS_FIELDS',
     'FIELD_NAMES',
     'MAX_TILT_ERROR_RAD',
+    'PLANNING_ACCELERATION_RESERVE',
+    'PLANNING_STROKE_RESERVE',
     'Q_F_DEG',
     'SOLVERS',
     'STATE_SIZE',
@@ -108,6 +113,7 @@ __all__ = [
     'params_from_mapping',
     'params_hash',
     'phi_ddot',
+    'planning_acceleration_limit',
     'save_params',
     'scaled',
     'simulate_piecewise_constant',

@@ -44,6 +44,11 @@ SOLVERS: tuple[str, ...] = ('fatrop', 'ipopt')
 
 DEFAULT_INTERVALS = 60
 DEFAULT_SUBSTEPS = 1
+#: Fraction of u_max the planner leaves to the limiter (see planning_acceleration_limit).
+PLANNING_ACCELERATION_RESERVE = 0.02
+#: Stroke the planner leaves at each end [m]: z_p is bounded at the nodes only, and between
+#: two nodes a quadratic piece can bulge past a node value by up to v^2 / (2 u).
+PLANNING_STROKE_RESERVE = 0.001
 #: Q_f of eq. (28): weights of the final pendulum error measured in deg and deg/s.
 Q_F_DEG = (1.0e4, 1.0e4)
 
@@ -148,13 +153,28 @@ def _solver_options(solver: str, n_constraints: int, *, warm: bool,
     raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
 
 
-def _bounds(params: ModelParams, n: int) -> tuple[FloatArray, FloatArray]:
+def planning_acceleration_limit(params: ModelParams,
+                                reserve: float | None = None) -> float:
+    """Return the |u| bound of the transition problems: u_max less a reserve [m/s^2].
+
+    The paddle's limiter runs on the 1 kHz control grid; a plan at exactly u_max whose
+    acceleration steps between two grid points needs a little more than u_max in one cycle
+    to stay on track, so the limiter would clamp it (57 times a half-swing, measured). Planning
+    with PLANNING_ACCELERATION_RESERVE of u_max in hand leaves the limiter that headroom.
+    """
+    fraction = PLANNING_ACCELERATION_RESERVE if reserve is None else reserve
+    return params.u_max * (1.0 - fraction)
+
+
+def _bounds(params: ModelParams, n: int, reserves: tuple[float, float]
+            ) -> tuple[FloatArray, FloatArray]:
     lbx = np.full(n * _STAGE + STATE_SIZE, -np.inf)
     ubx = np.full(n * _STAGE + STATE_SIZE, np.inf)
-    lbx[2::_STAGE] = params.z_p_min
-    ubx[2::_STAGE] = params.z_p_max
-    lbx[STATE_SIZE::_STAGE] = -params.u_max
-    ubx[STATE_SIZE::_STAGE] = params.u_max
+    lbx[2::_STAGE] = params.z_p_min + reserves[1]
+    ubx[2::_STAGE] = params.z_p_max - reserves[1]
+    u_plan = planning_acceleration_limit(params, reserves[0])
+    lbx[STATE_SIZE::_STAGE] = -u_plan
+    ubx[STATE_SIZE::_STAGE] = u_plan
     # Both solvers relax every bound by 1e-8 max(1, |bound|); fatrop does not project the result
     # back (it returned |u| = u_max + 2e-7) and IPOPT's projection leaves 1e-10. Tightening by
     # the relaxation makes the returned trajectory respect the true limits, with both solvers
@@ -194,7 +214,7 @@ class _CompiledNlp:
 
 @functools.lru_cache(maxsize=32)
 def _compiled_nlp(params: ModelParams, n_intervals: int, substeps: int, solver: str,
-                  relaxed: bool) -> _CompiledNlp:
+                  relaxed: bool, reserves: tuple[float, float]) -> _CompiledNlp:
     step = integrator_step_dt(params, substeps)
     n = n_intervals
     w = ca.SX.sym('w', n * _STAGE + STATE_SIZE)
@@ -219,7 +239,7 @@ def _compiled_nlp(params: ModelParams, n_intervals: int, substeps: int, solver: 
         objective = effort
         scale = 1.0
     nlp = {'x': w, 'p': p, 'f': scale * objective, 'g': ca.vertcat(*constraints)}
-    lbx, ubx = _bounds(params, n)
+    lbx, ubx = _bounds(params, n, reserves)
     return _CompiledNlp(nlp, solver, lbx, ubx, _initial_guess_function(params, n, substeps),
                         objective_scale=scale)
 
@@ -271,7 +291,9 @@ class TransitionProblem:
     """
 
     def __init__(self, params: ModelParams, constants: JugglingConstants, *, n_intervals: int,
-                 substeps: int, solver: str, relaxed: bool) -> None:
+                 substeps: int, solver: str, relaxed: bool,
+                 reserves: tuple[float, float] = (PLANNING_ACCELERATION_RESERVE,
+                                                  PLANNING_STROKE_RESERVE)) -> None:
         self.params = params
         self.constants = constants
         self.n_intervals = n_intervals
@@ -283,7 +305,7 @@ class TransitionProblem:
         self.target_state.setflags(write=False)
         self.t = np.linspace(0.0, self.duration, n_intervals + 1)
         self.t.setflags(write=False)
-        self._nlp = _compiled_nlp(params, n_intervals, substeps, solver, relaxed)
+        self._nlp = _compiled_nlp(params, n_intervals, substeps, solver, relaxed, reserves)
 
     def parameter_vector(self, initial_state: ArrayLike) -> FloatArray:
         """Return the NLP parameter p = [initial_state, target, duration]."""
@@ -343,12 +365,20 @@ class TransitionProblem:
 
 def transition_problem(params: ModelParams, amplitude_rad: float, *,
                        n_intervals: int = DEFAULT_INTERVALS, solver: SolverName = 'fatrop',
-                       relaxed: bool = False, substeps: int = DEFAULT_SUBSTEPS
+                       relaxed: bool = False, substeps: int = DEFAULT_SUBSTEPS,
+                       acceleration_reserve: float = PLANNING_ACCELERATION_RESERVE,
+                       stroke_reserve: float = PLANNING_STROKE_RESERVE
                        ) -> TransitionProblem:
     """Return the compiled transition problem (22), or (27) if relaxed, at amplitude Phi [rad].
 
-    Raises InfeasibleAmplitudeError when a juggling constraint fails before any solve.
+    The reserves (fraction of u_max, metres of stroke at each end) keep the plans a little
+    inside the paddle's limits for the limiter's discrete-time tracking; 0 gives the paper's
+    bounds exactly. Raises InfeasibleAmplitudeError when a juggling constraint fails before
+    any solve.
     """
+    if not (0.0 <= acceleration_reserve < 0.5 and 0.0 <= stroke_reserve < 0.02):
+        raise ValueError(f'reserves must lie in [0, 0.5) of u_max and [0, 0.02) m, got '
+                         f'{acceleration_reserve} and {stroke_reserve}')
     if solver not in SOLVERS:
         raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
     if n_intervals < 2 or substeps < 1:
@@ -356,7 +386,8 @@ def transition_problem(params: ModelParams, amplitude_rad: float, *,
                          f'{substeps}')
     constants = check_amplitude(params, amplitude_rad)
     return TransitionProblem(params, constants, n_intervals=int(n_intervals),
-                             substeps=int(substeps), solver=solver, relaxed=bool(relaxed))
+                             substeps=int(substeps), solver=solver, relaxed=bool(relaxed),
+                             reserves=(float(acceleration_reserve), float(stroke_reserve)))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -423,14 +454,17 @@ class NominalTrajectory:
 
 def nominal_trajectory(params: ModelParams, amplitude_rad: float, *,
                        n_intervals: int = DEFAULT_INTERVALS, solver: SolverName = 'fatrop',
-                       substeps: int = DEFAULT_SUBSTEPS, strike_samples: int = 51
+                       substeps: int = DEFAULT_SUBSTEPS, strike_samples: int = 51,
+                       acceleration_reserve: float = PLANNING_ACCELERATION_RESERVE,
+                       stroke_reserve: float = PLANNING_STROKE_RESERVE
                        ) -> NominalTrajectory:
     """Return the nominal trajectory at amplitude Phi [rad]: strikes and optimised transition.
 
     Raises InfeasibleAmplitudeError if a juggling constraint fails or (22) has no solution.
     """
     problem = transition_problem(params, amplitude_rad, n_intervals=n_intervals, solver=solver,
-                                 substeps=substeps)
+                                 substeps=substeps, acceleration_reserve=acceleration_reserve,
+                                 stroke_reserve=stroke_reserve)
     constants = problem.constants
     solution = problem.solve(constants.state_after_left_strike)
     if not solution.success:

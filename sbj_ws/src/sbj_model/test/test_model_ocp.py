@@ -61,12 +61,18 @@ def test_ipopt_and_fatrop_agree_on_the_nominal_cost(amplitude_deg: float) -> Non
 
 
 def test_nominal_at_20_deg_matches_the_notes() -> None:
-    nominal = sm.nominal_trajectory(NOMINAL, math.radians(20.0))
+    # The notes' figures are for the paper's bounds exactly: no planning reserve.
+    nominal = sm.nominal_trajectory(NOMINAL, math.radians(20.0), acceleration_reserve=0.0,
+                                    stroke_reserve=0.0)
     assert nominal.cost == pytest.approx(63.7, abs=0.1)
     assert np.max(np.abs(nominal.controls)) == pytest.approx(NOMINAL.u_max, abs=1e-6)
     assert 0.015 < np.min(nominal.states[:, 2]) < 0.03
     assert 0.14 < np.max(nominal.states[:, 2]) < 0.155
     assert nominal.cost == pytest.approx(nominal.transition.control_effort)
+    reserved = sm.nominal_trajectory(NOMINAL, math.radians(20.0))
+    assert np.max(np.abs(reserved.controls)) == pytest.approx(
+        sm.planning_acceleration_limit(NOMINAL), abs=1e-6)
+    assert nominal.cost < reserved.cost < nominal.cost + 0.5
     assert nominal.cost == pytest.approx(
         np.sum(nominal.controls**2) * nominal.constants.transition_duration / 60, rel=1e-12)
 

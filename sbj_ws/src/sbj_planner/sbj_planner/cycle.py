@@ -27,6 +27,13 @@ from sbj_planner.deviation import LEFT, RIGHT, Deviation
 from sbj_planner.ladder import AmplitudeLadder
 from sbj_planner.table_store import TableEntry
 
+#: The interval (23) of the paper: |delta_phi| <= 0.5 deg, |delta_phi_dot| <= 3 deg/s.
+INTERVAL_23 = (math.radians(0.5), math.radians(3.0))
+
+
+def _clip(value: float, limit: float) -> float:
+    return min(max(value, -limit), limit)
+
 
 @dataclass(frozen=True)
 class ScheduledImpact:
@@ -124,7 +131,9 @@ class JugglingCycle:
     target_amplitude: float
     step_interval: int = 10
     step_rungs: int = 1
+    bias_gain: float = 0.0
     active_amplitude: float = field(init=False)
+    bias: tuple[float, float] = field(default=(0.0, 0.0), init=False)
     impacts_since_step: int = field(default=0, init=False)
     impact_count: int = field(default=0, init=False)
     fallbacks: int = field(default=0, init=False)
@@ -156,6 +165,12 @@ class JugglingCycle:
 
         After a step the deviation is re-measured against the new amplitude, as the paper does
         when it activates the new table.
+
+        With bias_gain > 0 (beyond the paper) the request adds an integral of the deviations:
+        a table entry is exact for the planning model, so a model error leaves the same
+        deviation after every half-swing; asking for the entry of (deviation + bias) cancels
+        it. Only deviations inside the interval (23) are integrated (a push does not wind the
+        integral up), and the bias stays inside (23).
         """
         self.impact_count = impact.index + 1
         self.impacts_since_step += 1
@@ -164,10 +179,17 @@ class JugglingCycle:
             self.active_amplitude = self.ladder.step_toward(
                 self.active_amplitude, self.target_amplitude, self.step_rungs)
             self.impacts_since_step = 0
+        if (self.bias_gain > 0.0 and math.isfinite(deviation.sample_gap)
+                and abs(deviation.delta_phi) <= INTERVAL_23[0]
+                and abs(deviation.delta_phi_dot) <= INTERVAL_23[1]):
+            self.bias = (
+                _clip(self.bias[0] + self.bias_gain * deviation.delta_phi, INTERVAL_23[0]),
+                _clip(self.bias[1] + self.bias_gain * deviation.delta_phi_dot, INTERVAL_23[1]))
         return TransitionRequest(
             impact=impact, amplitude=self.active_amplitude, side=impact.side,
-            delta_phi=deviation.delta_phi + impact.amplitude - self.active_amplitude,
-            delta_phi_dot=deviation.delta_phi_dot)
+            delta_phi=deviation.delta_phi + impact.amplitude - self.active_amplitude
+            + self.bias[0],
+            delta_phi_dot=deviation.delta_phi_dot + self.bias[1])
 
     def transition_start(self, impact: ScheduledImpact) -> float:
         """Return when the transition after an impact starts: tau after it."""
