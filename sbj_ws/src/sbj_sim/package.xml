@@ -12,6 +12,10 @@
   <exec_depend>sbj_model</exec_depend>
   <exec_depend>sbj_planner</exec_depend>
   <exec_depend>sbj_ros</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

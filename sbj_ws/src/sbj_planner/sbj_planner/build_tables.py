@@ -22,6 +22,7 @@ from sbj_planner.tables import (
     TableSummary,
     build,
     default_table_dir,
+    load_or_none,
     table_path,
 )
 
@@ -86,6 +87,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                         '(default 0.5 3)')
     parser.add_argument('--scheduler', default=None, metavar='tcp://HOST:PORT',
                         help='run on a Dask distributed cluster instead of local processes')
+    parser.add_argument('--missing-only', action='store_true',
+                        help='skip amplitudes whose table in --out loads and was built with '
+                        'these settings')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     args = parser.parse_args(argv)
     if args.jobs < 1:
@@ -112,6 +116,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = BuildSettings(n_intervals=args.intervals, solver=args.solver)
     out = args.out or default_table_dir(params)
     out.mkdir(parents=True, exist_ok=True)
+    if args.missing_only:
+        present = [a for a in amplitudes_deg
+                   if load_or_none(out, params, math.radians(a), settings)[0] is not None]
+        amplitudes_deg = [a for a in amplitudes_deg if a not in present]
+        if present:
+            print(f'build_tables: {len(present)} tables already in {out}, kept')
+        if not amplitudes_deg:
+            return 0
     print(f'build_tables: {len(amplitudes_deg)} amplitudes x {grid.shape[0] * grid.shape[1]} '
           f'entries, {args.solver}, N = {args.intervals}, {args.jobs} jobs, into {out}')
     started = time.perf_counter()

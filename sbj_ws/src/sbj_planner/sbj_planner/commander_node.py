@@ -111,6 +111,9 @@ class CommanderNode(Node):
             step_interval=step_interval, step_rungs=step_rungs)
         for amplitude in self.ladder.amplitudes:
             self.nominal_of(amplitude)
+        # Compile the approach problem now: compiling it at the first peak takes longer than
+        # the half-swing it has.
+        transition_problem(self.params, self.ladder.amplitudes[0], relaxed=True)
         self.mode = 'aligning'
         self.peaks = PeakDetector(min_amplitude=math.radians(5.0))
         self.last_state: np.ndarray | None = None
@@ -202,11 +205,17 @@ class CommanderNode(Node):
             self.get_logger().warning(f'no approach from the peak at {peak.t:.3f} s: {err}; '
                                       'waiting for the next peak')
             return
+        if approach.transition.start < self.now_s() + 0.01:
+            self.get_logger().warning(
+                f'the approach from the peak at {peak.t:.3f} s was ready too late; waiting for '
+                'the next peak')
+            return
         first = self.cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
         tau = self.params.tau
         # Hold the paddle where it is until the approach starts: the axis is never left
         # without a command.
-        hold = PaddlePlan(np.array([min(self.now_s(), approach.transition.start - 1e-3),
+        # Starting a little ahead: a trajectory that begins in the robot's past is cut to now.
+        hold = PaddlePlan(np.array([min(self.now_s() + 0.005, approach.transition.start - 1e-3),
                                     approach.transition.start]),
                           np.full(2, approach.transition.z[0]), np.zeros(2), np.zeros(2))
         plan = hold.then(approach.transition).then(strike_plan(

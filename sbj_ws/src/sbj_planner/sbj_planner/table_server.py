@@ -80,7 +80,7 @@ class TableServer(Node):
         """Load every usable table; return the amplitudes still missing."""
         missing = []
         for i, amplitude in enumerate(self.ladder.amplitudes):
-            table, why = load_or_none(self.table_dir, self.params, amplitude)
+            table, why = load_or_none(self.table_dir, self.params, amplitude, self.settings)
             if table is None:
                 if 'missing' not in why:
                     self.get_logger().warning(why)

@@ -17,7 +17,7 @@ import numpy as np
 
 from sbj_planner.errors import SelectionError, TableFileError
 
-TABLE_FORMAT_VERSION = 1
+TABLE_FORMAT_VERSION = 2
 LEFT = 1
 RIGHT = -1
 

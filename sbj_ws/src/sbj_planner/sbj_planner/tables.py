@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 from sbj_model import (
+    PLANNING_ACCELERATION_RESERVE,
+    PLANNING_STROKE_RESERVE,
     Q_F_DEG,
     ModelParams,
     TransitionProblem,
@@ -62,6 +64,8 @@ class BuildSettings:
     solver: str = 'fatrop'
     #: iteration cap of the first, warm-started attempt at (22)
     quick_iterations: int = 25
+    acceleration_reserve: float = PLANNING_ACCELERATION_RESERVE
+    stroke_reserve: float = PLANNING_STROKE_RESERVE
 
     def as_dict(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready mapping."""
@@ -123,7 +127,8 @@ def build(params: ModelParams, amplitude_rad: float, *,
     settings = settings or BuildSettings()
     started = time.perf_counter()
     options = {'n_intervals': settings.n_intervals, 'substeps': settings.substeps,
-               'solver': settings.solver}
+               'solver': settings.solver, 'acceleration_reserve': settings.acceleration_reserve,
+               'stroke_reserve': settings.stroke_reserve}
     exact_problem = transition_problem(params, amplitude_rad, relaxed=False, **options)
     relaxed_problem = transition_problem(params, amplitude_rad, relaxed=True, **options)
     constants = juggling_constants(params, amplitude_rad)
@@ -218,13 +223,23 @@ class TableSummary:
             median_entry_s=float(np.median(table.solve_time_s)), seconds=table.build_time_s)
 
 
-def load_or_none(directory: Path, params: ModelParams, amplitude_rad: float
-                 ) -> tuple[AmplitudeTable | None, str]:
-    """Return a folder's table for one amplitude, or None and why it cannot be used."""
+def load_or_none(directory: Path, params: ModelParams, amplitude_rad: float,
+                 settings: BuildSettings | None = None) -> tuple[AmplitudeTable | None, str]:
+    """Return a folder's table for one amplitude, or None and why it cannot be used.
+
+    With settings, a table built with other settings (N, solver, reserves) is refused too.
+    """
     path = table_path(directory, amplitude_rad)
     if not path.exists():
         return None, f'{path}: missing'
     try:
-        return load(path, params), ''
+        table = load(path, params)
     except TableFileError as err:
         return None, str(err)
+    if settings is not None:
+        wanted = settings.as_dict()
+        built = {k: table.settings.get(k) for k in wanted}
+        if built != wanted:
+            return None, (f'{path}: built with settings {built}, wanted {wanted}; rebuild it '
+                          'with: ros2 run sbj_planner build_tables')
+    return table, ''

@@ -1059,6 +1059,10 @@ class Plant:
         self._ball = BallSimulator(config, state)
         return state
 
+    def remove_ball(self) -> None:
+        """Take the ball away (a hand catching it); its counts so far stay in the summary."""
+        self._ball = None
+
     # ---- advancing
 
     def advance(self, t_end: float) -> SampleBlock:

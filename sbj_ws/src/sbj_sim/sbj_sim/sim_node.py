@@ -1,33 +1,362 @@
-"""The simulated robot: publishes the pendulum state, follows the paddle trajectory."""
+"""The simulated robot: publishes the pendulum state and the ball, follows the paddle trajectory.
+
+Physics runs in its own thread, paced to real time; the executor thread only converts
+messages. Simulated time t maps to ROS time t0 + t, with t0 the node clock at start.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+import math
+import threading
+import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.context import Context
 from rclpy.node import Node
-from sbj_ros.node_main import NAMESPACE, run_node
+from rclpy.parameter import Parameter
+from sbj_interfaces.msg import BallState as BallStateMsg
+from sbj_interfaces.msg import ImpactSchedule
+from sbj_interfaces.srv import ApplyPush
+from sbj_model import juggling_constants, load_params
+from sbj_model.trajectory import PaddleTrajectory, TrajectoryError
+from sbj_ros.convert import joint_state, to_seconds, to_time, trajectory_knots
+from sbj_ros.node_main import NAMESPACE, StartupError, run_node
 from sbj_ros.params import declare
+from sbj_ros.qos import COMMAND_QOS, MARKER_QOS, STATE_QOS
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import Marker, MarkerArray
+
+from sbj_sim.ball import Phase, paddle_pose
+from sbj_sim.plant import Plant, PlantConfig, PlantError, SensorConfig, plant_params
+
+MARKER_PERIOD_S = 1.0 / 30.0
 
 
 class SimNode(Node):
     """Simulated SBJ in place of the driver."""
 
-    def __init__(self) -> None:
-        super().__init__('sim', namespace=NAMESPACE)
-        declare(self, 'model_params_file', '',
-                'Planning model parameter file; empty: the nominal file of sbj_model.')
-        declare(self, 'true_params_file', '',
-                'Parameter file of the simulated "true" robot; empty: the planning model.')
-        declare(self, 'scale', '',
-                'Per-parameter scale factors of the true robot, e.g. m1=1.05,c_d=0.95.')
-        declare(self, 'physics_rate_hz', 1000, 'Fixed integrator step rate.',
-                low=1000, high=20000, read_only=True)
-        declare(self, 'publish_rate_hz', 200.0, 'Rate of /sbj/joint_states.',
-                low=10.0, high=1000.0)
-        declare(self, 'ball', True, 'Simulate the ball.')
-        declare(self, 'start_amplitude_deg', 20.0, 'Pendulum amplitude at start.',
-                low=0.0, high=35.0)
-        self.get_logger().info('sim node up (physics not wired yet)')
+    def __init__(self, context: Context | None = None) -> None:
+        super().__init__('sim', namespace=NAMESPACE, context=context)
+        planning_file = declare(self, 'model_params_file', '',
+                                'Planning model parameter file (for the ball\'s nominal '
+                                'flight); empty: the nominal file of sbj_model.',
+                                read_only=True).value
+        true_file = declare(self, 'true_params_file', '',
+                            'Parameter file of the simulated "true" robot; empty: the planning '
+                            'model.', read_only=True).value
+        scale = declare(self, 'scale', '',
+                        'Per-parameter scale factors of the true robot, e.g. m1=1.05,c_d=0.95.',
+                        read_only=True).value
+        self.physics_rate_hz = declare(self, 'physics_rate_hz', 1000,
+                                       'Fixed integrator step rate.', low=1000, high=20000,
+                                       read_only=True).value
+        self.publish_rate_hz = declare(
+            self, 'publish_rate_hz', 200.0,
+            'Rate of /sbj/joint_states: 200 Hz keeps the deviation interpolation far below an '
+            'encoder count and costs a quarter of the CPU of 1 kHz (docs/benchmarks.md).',
+            low=10.0, high=1000.0, read_only=True).value
+        self.ball_on = declare(self, 'ball', True,
+                               'Simulate the ball; false takes it away, true drops a new one '
+                               'in at the next nominal impact.').value
+        self.ball_from_impact = declare(self, 'ball_from_impact', 4,
+                                        'Nominal impact index the first ball is dropped in '
+                                        'for (after the start-up swing has settled).',
+                                        low=0, high=1000, read_only=True).value
+        start_deg = declare(self, 'start_amplitude_deg', 20.0,
+                            'Pendulum amplitude at start, released at rest at +amplitude.',
+                            low=0.0, high=35.0, read_only=True).value
+        noise_deg = declare(self, 'encoder_noise_deg', 0.0,
+                            'Pendulum encoder noise, 1 sigma.', low=0.0, high=1.0,
+                            read_only=True).value
+        counts = declare(self, 'encoder_counts_per_rev', 2**16,
+                         'Pendulum encoder resolution.', low=256, high=2**24,
+                         read_only=True).value
+        seed = declare(self, 'seed', 0, 'Noise seed.', low=0, high=2**31 - 1,
+                       read_only=True).value
+        self.planning = load_params(planning_file or None)
+        try:
+            true_params = plant_params(true_file or planning_file or None, scale)
+            ratio = self.physics_rate_hz / self.publish_rate_hz
+            if abs(ratio - round(ratio)) > 1e-9:
+                raise StartupError(f'publish_rate_hz {self.publish_rate_hz} must divide '
+                                   f'physics_rate_hz {self.physics_rate_hz}')
+            config = PlantConfig(physics_rate_hz=self.physics_rate_hz, seed=seed,
+                                 sensors=SensorConfig(rate_hz=float(self.physics_rate_hz),
+                                                      counts_per_rev=counts,
+                                                      angle_noise_deg=noise_deg))
+            amplitude = math.radians(start_deg)
+            self.z_hold = float(juggling_constants(self.planning, math.radians(20.0))
+                                .state_after_left_strike[2])
+            self.initial_state = np.array([amplitude, 0.0, self.z_hold, 0.0])
+            self.plant_config = config
+            self.true_params = true_params
+            self.plant = Plant(true_params, config, initial_state=self.initial_state)
+        except PlantError as err:
+            raise StartupError(str(err)) from err
+        self.lock = threading.Lock()
+        self.pending_ball: tuple[float, int, float] | None = None  # sim time, side, amplitude
+        self.pending_impact = 0.0
+        self.stats = {'rejected_trajectories': 0, 'overruns': 0, 'pushes': 0}
+        self.real_time_factor = 0.0
+        self.t0 = self.get_clock().now().nanoseconds * 1e-9
+        self.states = self.create_publisher(type(joint_state(0, 0, 0, 0, 0)), 'joint_states',
+                                            STATE_QOS)
+        self.ball_states = self.create_publisher(BallStateMsg, 'ball_state', STATE_QOS)
+        self.markers = self.create_publisher(MarkerArray, 'markers', MARKER_QOS)
+        self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(JointTrajectory, 'paddle_trajectory', self.on_trajectory,
+                                 COMMAND_QOS)
+        self.create_subscription(ImpactSchedule, 'impact_schedule', self.on_schedule,
+                                 COMMAND_QOS)
+        self.create_service(ApplyPush, '~/apply_push', self.on_push)
+        self.create_service(Trigger, '~/reset', self.on_reset)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.running = True
+        self.physics = threading.Thread(target=self.physics_loop, name='physics', daemon=True)
+        self.physics.start()
+        self.get_logger().info(
+            f'sim node up: start {start_deg:g} deg, physics {self.physics_rate_hz} Hz, '
+            f'joint states {self.publish_rate_hz:g} Hz, ball {"on" if self.ball_on else "off"}')
+
+    # --- time -----------------------------------------------------------------------------
+
+    def sim_time(self, ros_seconds: float) -> float:
+        """Return the simulated time of a ROS time."""
+        return ros_seconds - self.t0
+
+    # --- callbacks (executor thread) ----------------------------------------------------
+
+    def on_trajectory(self, msg: JointTrajectory) -> None:
+        """Queue a commanded paddle trajectory; a bad one is refused and counted."""
+        knots = trajectory_knots(msg)
+        if isinstance(knots, str):
+            self.refuse(f'paddle trajectory refused: {knots}')
+            return
+        start, t, z, v, _ = knots
+        try:
+            trajectory = PaddleTrajectory(self.sim_time(start), np.asarray(t), np.asarray(z),
+                                          np.asarray(v))
+            with self.lock:
+                if trajectory.begin_time_s < self.plant.t:
+                    trajectory = _from_now(trajectory, self.plant.t)
+                self.plant.command(trajectory)
+        except (TrajectoryError, ValueError) as err:
+            self.refuse(f'paddle trajectory refused: {err}')
+
+    def refuse(self, reason: str) -> None:
+        """Count and log a refused command (the limiter keeps the paddle safe meanwhile)."""
+        self.stats['rejected_trajectories'] += 1
+        self.get_logger().warning(reason, throttle_duration_sec=2.0)
+
+    def on_schedule(self, msg: ImpactSchedule) -> None:
+        """Drop the ball in for the chosen impact, on its nominal flight."""
+        if not self.ball_on or msg.impact_index < self.ball_from_impact:
+            return
+        with self.lock:
+            ball = self.plant.ball
+            if ball is not None and ball.phase is not Phase.DROPPED:
+                return
+            if self.pending_ball is not None:
+                return
+            impact_t = self.sim_time(to_seconds(msg.impact_time))
+            flight = juggling_constants(self.planning, msg.amplitude).flight_time
+            self.pending_ball = (impact_t - flight + 0.1, msg.side, msg.amplitude)
+            self.pending_impact = impact_t
+
+    def on_push(self, request: ApplyPush.Request,
+                response: ApplyPush.Response) -> ApplyPush.Response:
+        """Push the pendulum at the next physics step."""
+        if not (math.isfinite(request.delta_phi) and math.isfinite(request.delta_phi_dot)):
+            response.success = False
+            response.message = (f'push must be finite, got ({request.delta_phi}, '
+                                f'{request.delta_phi_dot})')
+            return response
+        if abs(request.delta_phi) > math.radians(20) or abs(request.delta_phi_dot) > 5.0:
+            response.success = False
+            response.message = ('push too large: |delta_phi| <= 20 deg and |delta_phi_dot| <= '
+                                '5 rad/s')
+            return response
+        with self.lock:
+            self.plant.push(request.delta_phi, request.delta_phi_dot)
+        self.stats['pushes'] += 1
+        response.success = True
+        response.message = (f'pushed by {math.degrees(request.delta_phi):.2f} deg, '
+                            f'{math.degrees(request.delta_phi_dot):.1f} deg/s')
+        self.get_logger().info(response.message)
+        return response
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        """Start over: the pendulum at its start amplitude, no ball, no trajectory."""
+        with self.lock:
+            self.plant = Plant(self.true_params, self.plant_config,
+                               initial_state=self.initial_state)
+            self.pending_ball = None
+            self.t0 = self.get_clock().now().nanoseconds * 1e-9
+        response.success = True
+        response.message = 'reset to the start state'
+        return response
+
+    def on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Take the ball away or bring it back."""
+        for parameter in parameters:
+            if parameter.name == 'ball':
+                self.ball_on = bool(parameter.value)
+                if not self.ball_on:
+                    with self.lock:
+                        self.pending_ball = None
+                        self.plant.remove_ball()
+                    self.get_logger().info('ball taken away')
+                else:
+                    self.ball_from_impact = 0
+                    self.get_logger().info('ball comes back at the next nominal impact')
+        return SetParametersResult(successful=True)
+
+    # --- physics (own thread) -----------------------------------------------------------
+
+    def physics_loop(self) -> None:
+        """Advance the plant to real time every publish period and publish the samples."""
+        period = 1.0 / self.publish_rate_hz
+        decimation = round(self.physics_rate_hz / self.publish_rate_hz)
+        next_tick = time.monotonic()
+        wall_start, sim_start = time.monotonic(), 0.0
+        last_marker = 0.0
+        try:
+            while self.running:
+                now = self.get_clock().now().nanoseconds * 1e-9
+                with self.lock:
+                    target = self.sim_time(now)
+                    if self.pending_ball is not None and self.pending_ball[0] <= target:
+                        launch_t, side, amplitude = self.pending_ball
+                        self.pending_ball = None
+                        block_pre = self.plant.advance(max(self.plant.t, launch_t))
+                        self.plant.launch_ball(self.pending_impact, side, amplitude)
+                        self.publish_samples(block_pre, decimation)
+                    block = self.plant.advance(max(self.plant.t, target))
+                    plant_t = self.plant.t
+                    ball = self.plant.ball
+                    ball_state = None if ball is None else (ball.state, ball.phase,
+                                                            ball.impacts)
+                    state = self.plant.state
+                self.publish_samples(block, decimation)
+                if ball_state is not None:
+                    self.publish_ball(plant_t, *ball_state)
+                if plant_t - last_marker >= MARKER_PERIOD_S:
+                    last_marker = plant_t
+                    self.publish_markers(plant_t, state, ball_state)
+                elapsed = time.monotonic() - wall_start
+                if elapsed > 1.0:
+                    self.real_time_factor = (plant_t - sim_start) / elapsed
+                    wall_start, sim_start = time.monotonic(), plant_t
+                next_tick += period
+                delay = next_tick - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -0.02:
+                    self.stats['overruns'] += 1
+                    next_tick = time.monotonic()
+        except Exception as err:  # the thread must say why it stopped
+            self.get_logger().fatal(f'physics stopped: {type(err).__name__}: {err}')
+
+    def publish_samples(self, block: object, decimation: int) -> None:
+        """Publish every decimation-th sensor sample of a block as a JointState."""
+        m = block.measurements  # type: ignore[attr-defined]
+        start = (-round(float(m.t[0]) * self.physics_rate_hz) % decimation) if len(m) else 0
+        for i in range(start, len(m), decimation):
+            self.states.publish(joint_state(self.t0 + float(m.t[i]), float(m.phi[i]),
+                                            float(m.phi_dot[i]), float(m.z_p[i]),
+                                            float(m.z_p_dot[i])))
+
+    def publish_ball(self, t: float, state: object, phase: Phase, impacts: int) -> None:
+        """Publish the ball's ground truth."""
+        msg = BallStateMsg(phase=int(phase.value), impacts=impacts)
+        msg.header.stamp = to_time(self.t0 + t)
+        msg.header.frame_id = 'world'
+        msg.position.x, msg.position.y = state.x, state.y  # type: ignore[attr-defined]
+        msg.velocity.x, msg.velocity.y = state.vx, state.vy  # type: ignore[attr-defined]
+        self.ball_states.publish(msg)
+
+    def publish_markers(self, t: float, state: np.ndarray, ball: tuple | None) -> None:
+        """Publish pendulum, paddle and ball for rviz or Foxglove."""
+        stamp = to_time(self.t0 + t)
+        pose = paddle_pose(self.true_params, float(state[0]), 0.0, float(state[2]), 0.0)
+        l1 = self.true_params.l1
+        joint = (l1 * math.sin(state[0]), -l1 * math.cos(state[0]))
+        markers = MarkerArray()
+        pendulum = _marker(0, 'pendulum', Marker.LINE_STRIP, stamp, (0.2, 0.2, 0.8))
+        pendulum.points = [_point(0.0, 0.0), _point(*joint), _point(pose.x, pose.y)]
+        paddle = _marker(1, 'paddle', Marker.LINE_STRIP, stamp, (0.8, 0.5, 0.1))
+        r = self.true_params.paddle_radius
+        kappa = self.true_params.kappa
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        paddle.points = [_point(pose.x + c * x - s * kappa * x * x,
+                                pose.y + s * x + c * kappa * x * x)
+                         for x in np.linspace(-r, r, 11)]
+        markers.markers = [pendulum, paddle]
+        if ball is not None:
+            ball_marker = _marker(2, 'ball', Marker.SPHERE, stamp, (0.9, 0.1, 0.1))
+            ball_marker.pose.position.x, ball_marker.pose.position.y = ball[0].x, ball[0].y
+            ball_marker.scale.x = ball_marker.scale.y = ball_marker.scale.z = 0.06
+            markers.markers.append(ball_marker)
+        self.markers.publish(markers)
+
+    def publish_diagnostics(self) -> None:
+        """Publish the real-time factor, overruns, clamps and ball counts."""
+        with self.lock:
+            summary = self.plant.summary()
+        values = {'real_time_factor': f'{self.real_time_factor:.3f}',
+                  'sim_time_s': f'{summary.t:.3f}',
+                  'paddle_clamps': str(summary.clamps.get('clamped', 0)),
+                  'ball_impacts': str(summary.ball_impacts),
+                  'ball_drops': str(summary.ball_drops),
+                  **{k: str(v) for k, v in self.stats.items()}}
+        level = DiagnosticStatus.OK if self.stats['overruns'] == 0 else DiagnosticStatus.WARN
+        status = DiagnosticStatus(level=level, name='sbj/sim', message='physics running',
+                                  hardware_id='sim',
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics.publish(msg)
+
+    def destroy_node(self) -> None:
+        """Stop the physics thread before the node goes."""
+        self.running = False
+        if self.physics.is_alive():
+            self.physics.join(timeout=2.0)
+        super().destroy_node()
+
+
+def _from_now(trajectory: PaddleTrajectory, now: float) -> PaddleTrajectory:
+    """Return the part of a trajectory from now on (a late arrival is still obeyed)."""
+    if trajectory.end_time_s <= now:
+        raise ValueError(f'it ended {now - trajectory.end_time_s:.3f} s ago')
+    rel = now - trajectory.start_time_s
+    keep = trajectory.t > rel
+    z, v, _ = trajectory.sample_many(np.array([now]))
+    t = np.concatenate([[0.0], trajectory.t[keep] - rel])
+    return PaddleTrajectory(now, t, np.concatenate([z, trajectory.positions[keep]]),
+                            np.concatenate([v, trajectory.velocities[keep]]))
+
+
+def _marker(index: int, ns: str, kind: int, stamp: object, rgb: tuple[float, float, float]
+            ) -> Marker:
+    marker = Marker(id=index, ns=ns, type=kind, action=Marker.ADD)
+    marker.header.stamp = stamp
+    marker.header.frame_id = 'world'
+    marker.pose.orientation.w = 1.0
+    marker.scale.x = 0.02
+    marker.color.r, marker.color.g, marker.color.b, marker.color.a = (*rgb, 1.0)
+    return marker
+
+
+def _point(x: float, y: float) -> Point:
+    return Point(x=float(x), y=float(y), z=0.0)
 
 
 def main(args: Sequence[str] | None = None) -> int:
