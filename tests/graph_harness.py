@@ -1,0 +1,131 @@
+"""Start the node graph as separate `ros2 run` processes and watch it from a test node."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import signal
+import subprocess
+import threading
+import time
+from typing import Any
+
+AMPLITUDES_DEG = [20.0, 21.0, 22.0, 23.0, 24.0, 25.0]
+
+
+def ros2(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """Run a `ros2` verb and capture its output."""
+    return subprocess.run(['ros2', *args], capture_output=True, text=True, timeout=timeout,
+                          check=False)
+
+
+def build_tables(amplitudes_deg: Sequence[float]) -> None:
+    """Make sure the tables exist in the user cache (built once per machine)."""
+    result = ros2('run', 'sbj_planner', 'build_tables', '--amplitudes-deg',
+                  *[f'{a:g}' for a in amplitudes_deg], '--missing-only', '--quiet',
+                  '--jobs', '2', timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+@dataclass
+class Graph:
+    """The processes of the graph, each started with `ros2 run`, with logs in a folder."""
+
+    log_dir: Path
+    procs: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+
+    def start(self, name: str, package: str, executable: str, *ros_args: str) -> None:
+        """Start one node."""
+        argv = ['ros2', 'run', package, executable]
+        if ros_args:
+            argv += ['--ros-args', *ros_args]
+        log = (self.log_dir / f'{name}.log').open('ab')
+        self.procs[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                            env=dict(os.environ))
+
+    def stop(self, name: str, sig: int = signal.SIGINT) -> int:
+        """Stop one node; return its exit code."""
+        proc = self.procs.pop(name)
+        proc.send_signal(sig)
+        try:
+            return proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            return proc.wait()
+
+    def stop_all(self) -> dict[str, int]:
+        """Stop every node, last started first."""
+        return {name: self.stop(name) for name in reversed(list(self.procs))}
+
+    def log(self, name: str) -> str:
+        """Return one node's log."""
+        return (self.log_dir / f'{name}.log').read_text(errors='replace')
+
+
+class Observer:
+    """A test node in its own context and thread that records what the graph publishes."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from sbj_interfaces.msg import BallState, CommanderStatus, ImpactDeviation
+        from sbj_ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('observer', namespace='/sbj_test', context=self.context)
+        self.lock = threading.Lock()
+        self.deviations: list[tuple[float, Any]] = []
+        self.statuses: list[tuple[float, Any]] = []
+        self.balls: list[tuple[float, Any]] = []
+        self.node.create_subscription(ImpactDeviation, '/sbj/impact_deviation',
+                                      self._keep(self.deviations), COMMAND_QOS)
+        self.node.create_subscription(CommanderStatus, '/sbj/commander/status',
+                                      self._keep(self.statuses), LATCHED_QOS)
+        self.node.create_subscription(BallState, '/sbj/ball_state', self._keep(self.balls),
+                                      STATE_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _keep(self, into: list[tuple[float, Any]]) -> Callable[[Any], None]:
+        def keep(msg: Any) -> None:
+            with self.lock:
+                into.append((time.monotonic(), msg))
+        return keep
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # the context went down under us at shutdown
+                return
+
+    def status(self) -> Any | None:
+        """Return the latest commander status."""
+        with self.lock:
+            return self.statuses[-1][1] if self.statuses else None
+
+    def wait_for(self, condition: Callable[[], bool], timeout_s: float, what: str,
+                 graph: Graph | None = None) -> None:
+        """Poll a condition (the graph runs in other processes); fail naming what is missing."""
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > deadline:
+                logs = '' if graph is None else '\n'.join(
+                    f'--- {n}:\n{graph.log(n)[-3000:]}' for n in graph.procs)
+                raise AssertionError(f'timed out after {timeout_s} s waiting for {what}\n{logs}')
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        """Shut the observer down."""
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(timeout=2)
