@@ -19,7 +19,9 @@ setup(
     entry_points={
         'console_scripts': [
             'ball_stability = sbj_sim.ball_stability:main',
+            'monte_carlo = sbj_sim.monte_carlo:main',
             'sim_node = sbj_sim.sim_node:main',
+            'simulate = sbj_sim.simulate:main',
         ],
     },
 )

@@ -35,14 +35,37 @@ from sbj_planner.table_store import AmplitudeTable, TableEntry
 from sbj_sim.ball import DropEvent, ImpactEvent
 from sbj_sim.plant import Plant, PlantConfig, SensorConfig
 
+#: A push acts this long before the nominal impact whose deviation it is meant to cause [s]:
+#: then the velocity estimate at the impact no longer spans the jump of the state.
+PUSH_LEAD_S = 0.1
+
 
 @dataclasses.dataclass(frozen=True)
 class Push:
-    """A push of the pendulum at a time: [s], [rad], [rad/s]."""
+    """A push, given by the deviation it makes at the first nominal impact after t.
+
+    delta_phi [rad] and delta_phi_dot [rad/s] are mirrored like every deviation. The paper's
+    V.C reports the deviation a push caused, (3.9 deg, -53.5 deg/s), not the push; so the
+    push is given by its effect. It acts PUSH_LEAD_S before that impact as the state change
+    that the linearised free swing carries into that deviation (push_for_deviation).
+    """
 
     t: float
     delta_phi: float
     delta_phi_dot: float
+
+
+def push_for_deviation(period: float, lead_s: float, delta_phi: float,
+                       delta_phi_dot: float) -> tuple[float, float]:
+    """Return the state change lead_s before a peak that becomes (delta_phi, delta_phi_dot).
+
+    Uses the linearised free swing of the given period: a deviation evolves by the rotation
+    [[cos wh, sin wh / w], [-w sin wh, cos wh]] over h = lead_s.
+    """
+    w = 2.0 * math.pi / period
+    c, s = math.cos(w * lead_s), math.sin(w * lead_s)
+    # The inverse of the rotation: run it backwards.
+    return (c * delta_phi - s / w * delta_phi_dot, w * s * delta_phi + c * delta_phi_dot)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,8 +81,9 @@ class LoopConfig:
         publish_rate_hz: the rate at which the controller sees samples [Hz].
         encoder_noise_deg: pendulum encoder noise, 1 sigma [deg].
         seed: noise seed.
-        pushes: pushes of the pendulum.
-        amplitude_steps: (time [s], target amplitude [deg]) changes, as `ros2 param set`.
+        pushes: pushes of the pendulum; times from the first nominal impact.
+        amplitude_steps: (time [s] from the first nominal impact, target amplitude [deg])
+            changes, as `ros2 param set` would make them.
         step_interval: impacts between amplitude steps.
         start_amplitude_deg: pendulum amplitude at t = 0 (released at rest); default the
             juggling amplitude.
@@ -193,9 +217,6 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
     times: list[np.ndarray] = []
     states: list[np.ndarray] = []
     ball_events: list[ImpactEvent | DropEvent] = []
-    pushes = sorted(config.pushes, key=lambda p: p.t)
-    for push in pushes:
-        plant.push(push.delta_phi, push.delta_phi_dot, at=push.t)
     steps = sorted(config.amplitude_steps)
 
     def feed(block: Any) -> None:
@@ -212,6 +233,8 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
     def command(plan: PaddlePlan) -> None:
         plant.command(PaddleTrajectory(plan.start, plan.t - plan.start, plan.z, plan.z_dot))
 
+    # Until the approach, the paddle is told to hold still (the axis never goes uncommanded).
+    command(PaddlePlan(np.array([0.0, 10.0]), np.full(2, z_hold), np.zeros(2), np.zeros(2)))
     # Alignment: wait for a peak, then the approach to the first strike a period later.
     first: ScheduledImpact | None = None
     while first is None:
@@ -227,13 +250,15 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
             approach = plan_approach(planning, cycle.active_amplitude, peak,
                                      np.array([peak.phi, 0.0, float(m.z_p[i]), 0.0]))
             first = cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
-            hold = PaddlePlan(np.array([plant.t, approach.transition.start]),
+            hold = PaddlePlan(np.array([plant.t + plant.dt, approach.transition.start]),
                               np.full(2, approach.transition.z[0]), np.zeros(2), np.zeros(2))
             constants = juggling_constants(planning, first.amplitude)
             command(hold.then(approach.transition).then(strike_plan(
                 planning, constants, first.time - tau, first.time + tau, first.time)))
             break
     t_end = first.time + config.duration_s
+    pending_pushes = sorted(config.pushes, key=lambda p: p.t)
+    push_times: list[float] = []
     records: list[ImpactRecord] = []
     impact = first
     while impact.time <= t_end:
@@ -243,7 +268,16 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
             flight = juggling_constants(planning, impact.amplitude).flight_time
             feed(plant.advance(max(plant.t, impact.time - flight + 0.1)))
             plant.launch_ball(impact.time, impact.side, impact.amplitude)
-        while steps and steps[0][0] <= impact.time:
+        if pending_pushes and impact.time - PUSH_LEAD_S >= first.time + pending_pushes[0].t \
+                and impact.time - PUSH_LEAD_S >= plant.t:
+            push = pending_pushes.pop(0)
+            period = juggling_constants(planning, impact.amplitude).period
+            dphi, dphid = push_for_deviation(period, PUSH_LEAD_S, push.delta_phi,
+                                             push.delta_phi_dot)
+            # The deviation is mirrored: on the RIGHT side the state moves the other way.
+            plant.push(impact.side * dphi, impact.side * dphid, at=impact.time - PUSH_LEAD_S)
+            push_times.append(impact.time - PUSH_LEAD_S)
+        while steps and first.time + steps[0][0] <= impact.time:
             reason = cycle.set_target(math.radians(steps.pop(0)[1]))
             if reason is not None:
                 raise ValueError(reason)
@@ -264,7 +298,7 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
     feed(plant.advance(impact.time))
     return _finish(records, ball_events, plant, config, cycle, first,
                    time.perf_counter() - started, np.concatenate(times),
-                   np.concatenate(states))
+                   np.concatenate(states), push_times)
 
 
 def _record(impact: ScheduledImpact, deviation: Deviation, cycle: JugglingCycle,
@@ -279,7 +313,7 @@ def _record(impact: ScheduledImpact, deviation: Deviation, cycle: JugglingCycle,
 
 def _finish(records: list[ImpactRecord], events: list[ImpactEvent | DropEvent], plant: Plant,
             config: LoopConfig, cycle: JugglingCycle, first: ScheduledImpact, wall_s: float,
-            t: np.ndarray, states: np.ndarray) -> LoopResult:
+            t: np.ndarray, states: np.ndarray, push_times: list[float]) -> LoopResult:
     impacts = [e for e in events if isinstance(e, ImpactEvent)]
     drops = [e for e in events if isinstance(e, DropEvent)]
     drop_time = drops[0].t if drops else math.inf
@@ -313,6 +347,8 @@ def _finish(records: list[ImpactRecord], events: list[ImpactEvent | DropEvent], 
         'wall_s': wall_s,
         'real_time_factor': simulated / wall_s if wall_s > 0 else math.inf,
         'feedback': config.feedback,
-        'recovery_half_swings': [recovery_half_swings(matched, p.t) for p in config.pushes],
+        'push_times': push_times,
+        'recovery_half_swings': [recovery_half_swings(matched, t_push)
+                                 for t_push in push_times],
     }
     return LoopResult(tuple(matched), summary, t, states)
