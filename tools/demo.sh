@@ -9,4 +9,4 @@ source sbj_ws/setup.bash
 set -u
 args=()
 if [ "${FULL:-0}" = 1 ]; then args+=(--full); fi
-exec "$root/sbj_ws/install/sbj_bringup/lib/sbj_bringup/demo" "${args[@]}"
+exec ros2 run sbj_bringup demo "${args[@]}"
