@@ -12,10 +12,11 @@ import time
 
 import pytest
 
-PYTHON_PACKAGES = ['sbj_model', 'sbj_ros', 'sbj_planner', 'sbj_sim', 'sbj_driver', 'sbj_bringup']
+PYTHON_PACKAGES = ['sbj_model', 'sbj_ros', 'sbj_planner', 'sbj_sim', 'sbj_driver', 'sbj_bringup',
+                   'sbj_analysis']
 EXECUTABLES = [
     ('sbj_sim', 'sim_node'),
-    ('sbj_driver', 'driver_node'),
+    ('sbj_driver', 'driver_node'),  # against its drive emulator: there is no CAN bus here
     ('sbj_planner', 'deviation_node'),
     ('sbj_planner', 'table_server'),
     ('sbj_planner', 'commander_node'),
@@ -52,8 +53,10 @@ def test_model_imports_no_rclpy() -> None:
 def test_executable_starts_and_stops_on_sigint(package: str, executable: str) -> None:
     path = install_prefix(package) / 'lib' / package / executable
     assert os.access(path, os.X_OK), f'{path} is not an executable file'
-    proc = subprocess.Popen([str(path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    argv = [str(path)]
+    if executable == 'driver_node':
+        argv += ['--ros-args', '-p', 'emulate:=true']
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         # Ready when it logs its start-up line; a dead process fails at once.
         deadline = time.monotonic() + 60.0

@@ -1,0 +1,210 @@
+"""report.json and report.md: the schema of docs/analysis.md, written atomically."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import json
+import math
+import os
+from pathlib import Path
+import tempfile
+from typing import Any
+
+import numpy as np
+
+SCHEMA = 'sbj_analysis.report/1'
+
+
+def clean(value: Any) -> Any:
+    """Return value with numpy scalars as Python numbers and NaN/inf as None (valid JSON)."""
+    if isinstance(value, Mapping):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [clean(v) for v in value.tolist()]
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        number = float(value)
+        return number if math.isfinite(number) else None
+    return value
+
+
+def write_atomic(path: Path, text: str) -> Path:
+    """Write text to path through a temporary file in the same folder and os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+    try:
+        with os.fdopen(fd, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _deg(value: float | None, digits: int = 3) -> str:
+    if value is None or not math.isfinite(value):
+        return '-'
+    return f'{math.degrees(value):+.{digits}f}'
+
+
+def _num(value: float | None, fmt: str = '.3f') -> str:
+    if value is None or not math.isfinite(value):
+        return '-'
+    return format(value, fmt)
+
+
+def _ms(value: float | None) -> str:
+    return '-' if value is None or not math.isfinite(value) else f'{1000.0 * value:.2f}'
+
+
+def _none_nan(value: Any) -> float:
+    return math.nan if value is None else float(value)
+
+
+def render_markdown(report: Mapping[str, Any]) -> str:
+    """Return the human-readable report (report.md) of a report dict."""
+    bag = report['bag']
+    lines = [f'# SBJ run analysis: {Path(bag["path"]).name}', '']
+    lines += [f'- bag: `{bag["path"]}` (read by {bag["reader"]}; '
+              f'{"complete" if bag["complete"] else "INCOMPLETE"})',
+              f'- joint states: {bag["joint_states"]} samples over '
+              f'{_num(bag["duration"], ".2f")} s',
+              f'- times below are seconds since the first joint state '
+              f'(t0 = {_num(bag["time_origin"], ".6f")} s ROS time)', '']
+    lines += ['| topic | type | messages |', '|---|---|---|']
+    for name, info in sorted(bag['topics'].items()):
+        lines.append(f'| `{name}` | {info["type"]} | {info["count"]} |')
+    lines += ['', '## Missing or damaged', '']
+    if report['missing']:
+        lines += [f'- **{m["item"]}**: {m["detail"]}' for m in report['missing']]
+    else:
+        lines.append('Nothing missing: every topic of the graph is in the bag and the storage '
+                     'is complete.')
+    if report['notes']:
+        lines += ['', 'Notes:', ''] + [f'- {n}' for n in report['notes']]
+
+    origin = _none_nan(bag['time_origin'])
+    dev = report['deviation']
+    lines += ['', '## Tracking at the nominal impacts (paper Section V.A)', '',
+              f'Deviations recomputed from `/sbj/joint_states` at the {dev["impact_source"]} '
+              'impact times (Hermite phi, linear phi\', mirrored on the right); mean and sample '
+              'standard deviation (ddof = 1); impacts of a push recovery are excluded.', '',
+              '| amplitude [deg] | impacts | excluded | span [s] | mean Δφ [deg] | std Δφ [deg] '
+              "| mean Δφ' [deg/s] | std Δφ' [deg/s] |", '|---|---|---|---|---|---|---|---|']
+    for s in report['statistics']:
+        lines.append(f'| {s["amplitude_deg"]:.2f} | {s["impacts"]} | {s["excluded"]} | '
+                     f'{_num(s["duration"], ".1f")} | {_deg(s["mean_delta_phi"])} | '
+                     f'{_deg(s["std_delta_phi"])} | {_deg(s["mean_delta_phi_dot"], 2)} | '
+                     f'{_deg(s["std_delta_phi_dot"], 2)} |')
+    if not report['statistics']:
+        lines.append('| - | 0 | - | - | - | - | - | - |')
+    comp = dev['comparison']
+    tol = dev['tolerance']
+    lines += ['', '### Deviation node against the recomputation', '']
+    if comp['compared']:
+        verdict = 'agree' if comp['agree'] else 'DISAGREE'
+        lines.append(f'{comp["compared"]} impacts compared: they {verdict} within the tolerance '
+                     f'|Δφ| <= {tol["delta_phi_deg"]:.4f} deg, |Δφ\'| <= '
+                     f'{tol["delta_phi_dot_deg_s"]:.3f} deg/s (1 % of the interval (23)); '
+                     f'max |node - recomputed| = {_deg(comp["max_abs_difference_delta_phi"], 5)} '
+                     f'deg and {_deg(comp["max_abs_difference_delta_phi_dot"], 4)} deg/s; '
+                     f'{comp["exceeding"]} impact(s) beyond the tolerance.')
+    else:
+        lines.append('No impact could be compared (no /sbj/impact_deviation, or no recomputed '
+                     'deviation at its impacts).')
+    if comp['only_node']:
+        lines.append(f'- only the node has impacts {comp["only_node"][:20]}')
+    if comp['only_recomputed']:
+        lines.append(f'- only the recomputation has impacts {comp["only_recomputed"][:20]}')
+    if dev['not_computed']:
+        lines.append(f'- {len(dev["not_computed"])} scheduled impact(s) without a recomputed '
+                     f'deviation, e.g. {dev["not_computed"][0]["index"]}: '
+                     f'{dev["not_computed"][0]["reason"]}')
+
+    amp = report['amplitude']
+    lines += ['', '## Amplitude', '',
+              f'{amp["peaks"]["count"]} measured peaks, from '
+              f'{_num(amp["peaks"]["min_deg"], ".2f")} to {_num(amp["peaks"]["max_deg"], ".2f")} '
+              'deg.', '']
+    if amp['steps']:
+        lines += ['| t [s] | kind | from [deg] | to [deg] | half-swings to settle |',
+                  '|---|---|---|---|---|']
+        for s in amp['steps']:
+            settle = '-' if s['half_swings_to_settle'] is None else s['half_swings_to_settle']
+            lines.append(f'| {s["time"] - origin:.2f} | {s["kind"]} | {s["before_deg"]:.2f} | '
+                         f'{s["after_deg"]:.2f} | {settle} |')
+        lines.append('')
+    if amp['levels']:
+        lines += ['| active [deg] | from t [s] | to t [s] | peaks | mean peak [deg] | '
+                  'std [deg] |', '|---|---|---|---|---|---|']
+        for lv in amp['levels']:
+            lines.append(f'| {lv["amplitude_deg"]:.2f} | {lv["start"] - origin:.2f} | '
+                         f'{lv["end"] - origin:.2f} | {lv["peaks"]} | '
+                         f'{_num(lv["mean_peak_deg"], ".3f")} | {_num(lv["std_peak_deg"])} |')
+        lines.append('')
+    if amp['measured_steps']:
+        lines.append('Level changes of the measured peaks: ' + '; '.join(
+            f't = {s["time"] - origin:.2f} s: {s["before_deg"]:.2f} -> {s["after_deg"]:.2f} deg'
+            for s in amp['measured_steps']))
+
+    lines += ['', '## Push recovery', '']
+    if report['pushes']:
+        lines += ['| t [s] | source | Δφ [deg] | Δφ\' [deg/s] | peak Δφ [deg] | peak Δφ\' '
+                  '[deg/s] | half-swings back inside (23) |', '|---|---|---|---|---|---|---|']
+        for p in report['pushes']:
+            swings = ('not recovered' if p['half_swings'] is None else
+                      str(p['half_swings']) + ('' if p['settled_fully'] else ' (bag ended)'))
+            lines.append(f'| {p["time"] - origin:.2f} | {p["source"]} | '
+                         f'{_deg(p["delta_phi"], 2)} | {_deg(p["delta_phi_dot"], 1)} | '
+                         f'{_deg(p["peak_delta_phi"], 2)} | {_deg(p["peak_delta_phi_dot"], 1)} '
+                         f'| {swings} |')
+    else:
+        lines.append('No push: no /sbj/sim/push record and no jump of the deviation out of (23).')
+
+    ball = report['drops']
+    lines += ['', '## Ball', '']
+    if ball['available']:
+        lines.append(f'{ball["count"]} drop(s); most paddle impacts of one ball: '
+                     f'{ball["max_impacts"]}.')
+        lines += [f'- t = {d["time"] - origin:.2f} s after {d["impacts"]} impacts'
+                  for d in ball['events']]
+    else:
+        lines.append('No /sbj/ball_state in the bag.')
+
+    svc = report['service']
+    lat = svc['latency']
+    lines += ['', '## Table service', '',
+              f'Latency from the nominal impact to the arrival of the next paddle trajectory '
+              f'(bag receive time minus impact stamp), {lat["count"]} impacts: p50 '
+              f'{_ms(lat["p50"])} ms, p99 {_ms(lat["p99"])} ms, max {_ms(lat["max"])} ms.']
+    if svc['unanswered']:
+        lines.append(f'- {len(svc["unanswered"])} impact(s) got no trajectory before the next '
+                     'impact.')
+    if svc['fallbacks'] is None:
+        lines.append('- fallbacks: unknown (no /sbj/commander/status)')
+    else:
+        lines.append(f'- fallbacks: {svc["fallbacks"]} of {svc["impact_count"]} impacts; last '
+                     f'reason: {svc["last_fallback_reason"] or "(none)"}')
+        for e in svc['fallback_events'][:10]:
+            lines.append(f'  - t = {e["time"] - origin:.2f} s (#{e["fallbacks"]}): {e["reason"]}')
+
+    lines += ['', '## Plots', '']
+    lines += [f'- {p}' for p in report['plots']] or ['(none)']
+    return '\n'.join(lines) + '\n'
+
+
+def write_report(out: Path, report: Mapping[str, Any]) -> tuple[Path, Path, str]:
+    """Write report.json and report.md atomically; return both paths and the markdown."""
+    data = clean(report)
+    markdown = render_markdown(data)
+    json_path = write_atomic(out / 'report.json', json.dumps(data, indent=2) + '\n')
+    md_path = write_atomic(out / 'report.md', markdown)
+    return json_path, md_path, markdown
