@@ -8,6 +8,9 @@
   <license>Apache-2.0</license>
 
   <exec_depend>sbj_sim</exec_depend>
+  <exec_depend>sbj_analysis</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>sbj_planner</exec_depend>
   <exec_depend>sbj_driver</exec_depend>
 

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ImpactSchedule.msg"
   "msg/BallState.msg"
   "msg/CommanderStatus.msg"
+  "msg/PushEvent.msg"
   "srv/GetPaddleTrajectory.srv"
   "srv/ApplyPush.srv"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs trajectory_msgs

@@ -128,14 +128,15 @@ def analyze_recording(contents: BagContents, options: AnalysisOptions) -> Analys
     if not recording.pushes:
         notes.append(f'no {PUSH} record: pushes are detected from jumps of the deviation out '
                      'of the interval (23)')
-    pushes = detect_pushes(deviations, recording.pushes)
+    peaks = measured_peaks(states)
+    steps = commanded_steps(recording.status, peaks) if recording.status is not None else []
+    pushes = detect_pushes(deviations, recording.pushes,
+                           amplitude_steps=[s.time for s in steps if s.kind == 'active'])
     excluded = {i for p in pushes for i in p.excluded}
     statistics = statistics_by_amplitude(deviations, excluded)
-    peaks = measured_peaks(states)
     end_time = float(states.t[-1])
     origin = float(states.t[0])
 
-    steps = commanded_steps(recording.status, peaks) if recording.status is not None else []
     levels = (amplitude_levels(recording.status, peaks, end_time)
               if recording.status is not None else [])
     level_changes = measured_steps(peaks)

@@ -129,12 +129,14 @@ def _onsets_from_jumps(deviations: Sequence[ImpactDeviation]) -> list[int]:
 
 
 def detect_pushes(deviations: Sequence[ImpactDeviation], records: Sequence[PushRecord] = (),
-                  *, settle_impacts: int = SETTLE_IMPACTS) -> list[PushResponse]:
+                  *, settle_impacts: int = SETTLE_IMPACTS,
+                  amplitude_steps: Sequence[float] = ()) -> list[PushResponse]:
     """Return the pushes (recorded, or else jumps of the deviation out of (23)) and recoveries.
 
     A jump is an impact outside (23) right after one inside, whose deviation changed by more
-    than the half-width of (23) in phi or phi'. The recovery counts the half-swings (impacts)
-    until `settle_impacts` impacts in a row lie inside (23).
+    than the half-width of (23) in phi or phi'; a jump within two impacts after an amplitude
+    step (times in amplitude_steps) is the step, not a push. The recovery counts the
+    half-swings (impacts) until `settle_impacts` impacts in a row lie inside (23).
     """
     devs = sorted(deviations, key=lambda d: d.index)
     if not devs:
@@ -147,7 +149,15 @@ def detect_pushes(deviations: Sequence[ImpactDeviation], records: Sequence[PushR
             if k < len(devs) and (not starts or starts[-1][0] != k):
                 starts.append((k, 'record', record.time))
     else:
-        starts = [(k, 'deviation jump', devs[k].time) for k in _onsets_from_jumps(devs)]
+        steps = np.asarray(sorted(amplitude_steps), dtype=float)
+
+        def after_step(k: int) -> bool:
+            earlier = steps[steps <= devs[k].time]
+            return bool(earlier.size) and sum(
+                1 for d in devs if earlier[-1] <= d.time <= devs[k].time) <= 2
+
+        starts = [(k, 'deviation jump', devs[k].time) for k in _onsets_from_jumps(devs)
+                  if not after_step(k)]
     inside = [d.inside_interval() for d in devs]
     responses: list[PushResponse] = []
     busy_until = -1

@@ -61,6 +61,7 @@ class GraphProbe:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from sbj_interfaces.msg import CommanderStatus, ImpactSchedule
+        from sbj_interfaces.srv import ApplyPush
         from sbj_ros.qos import COMMAND_QOS, LATCHED_QOS
 
         self.context = Context()
@@ -73,10 +74,25 @@ class GraphProbe:
                                       self._set('status'), LATCHED_QOS)
         self.node.create_subscription(ImpactSchedule, '/sbj/impact_schedule',
                                       self._set('schedule'), COMMAND_QOS)
+        self.push_client = self.node.create_client(ApplyPush, '/sbj/sim/apply_push')
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
+
+    def push(self, delta_phi: float, delta_phi_dot: float) -> str:
+        """Push the simulated pendulum now; return the sim's answer."""
+        from sbj_interfaces.srv import ApplyPush
+
+        future = self.push_client.call_async(ApplyPush.Request(delta_phi=delta_phi,
+                                                               delta_phi_dot=delta_phi_dot))
+        deadline = time.monotonic() + 5.0
+        while not future.done():
+            if time.monotonic() > deadline:
+                return 'no answer from /sbj/sim/apply_push'
+            time.sleep(0.001)
+        answer = future.result()
+        return answer.message if answer.success else f'refused: {answer.message}'
 
     def _set(self, name: str) -> Callable[[Any], None]:
         def keep(msg: Any) -> None:
@@ -207,10 +223,20 @@ class Demo:
             self.sleep(self.scenario.hold_s)
 
     def push(self) -> None:
-        """Take the ball away and push the pendulum as the paper's V.C did."""
+        """Take the ball away and push the pendulum as the paper's V.C did.
+
+        A hand is not a service call: the push is timed from the schedule, PUSH_LEAD_S before
+        a nominal impact, so that it makes there the deviation the paper measured.
+        """
         self.run_verb('param', 'set', '/sbj/sim', 'ball', 'false')
         self.sleep(3.0)
         assert self.probe is not None
+        self.wait('the push service', 10.0, self.probe.push_client.service_is_ready)
+        # Wait for a fresh schedule, so the impact it names is most of a half-swing ahead.
+        with self.probe.lock:
+            seen = self.probe.schedule.impact_index
+        self.wait('the next schedule', 5.0,
+                  lambda: self.probe.schedule.impact_index != seen)  # type: ignore[union-attr]
         with self.probe.lock:
             schedule = self.probe.schedule
         from sbj_model import juggling_constants, load_params
@@ -224,10 +250,10 @@ class Demo:
         delay = impact_t - PUSH_LEAD_S - self.probe.now_s()
         if delay > 0:
             time.sleep(delay)
-        self.run_verb('service', 'call', '/sbj/sim/apply_push', 'sbj_interfaces/srv/ApplyPush',
-                      f'{{delta_phi: {side * dphi}, delta_phi_dot: {side * dphid}}}')
-        self.say(f'pushed for a deviation of (3.9 deg, -53.5 deg/s) at the impact '
-                 f'{schedule.impact_index}; {self.scenario.recovery_s:.0f} s to recover')
+        answer = self.probe.push(side * dphi, side * dphid)
+        self.say(f'push for a deviation of (3.9 deg, -53.5 deg/s) at the impact '
+                 f'{schedule.impact_index}: {answer}; {self.scenario.recovery_s:.0f} s to '
+                 'recover')
         self.sleep(self.scenario.recovery_s)
 
     def stop_graph(self) -> dict[str, int]:

@@ -19,7 +19,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sbj_interfaces.msg import BallState as BallStateMsg
-from sbj_interfaces.msg import ImpactSchedule
+from sbj_interfaces.msg import ImpactSchedule, PushEvent
 from sbj_interfaces.srv import ApplyPush
 from sbj_model import juggling_constants, load_params
 from sbj_model.trajectory import PaddleTrajectory, TrajectoryError
@@ -109,6 +109,7 @@ class SimNode(Node):
         self.ball_states = self.create_publisher(BallStateMsg, 'ball_state', STATE_QOS)
         self.markers = self.create_publisher(MarkerArray, 'markers', MARKER_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.push_events = self.create_publisher(PushEvent, '~/push', COMMAND_QOS)
         self.create_subscription(JointTrajectory, 'paddle_trajectory', self.on_trajectory,
                                  COMMAND_QOS)
         self.create_subscription(ImpactSchedule, 'impact_schedule', self.on_schedule,
@@ -184,6 +185,10 @@ class SimNode(Node):
             return response
         with self.lock:
             self.plant.push(request.delta_phi, request.delta_phi_dot)
+            acted = self.plant.t
+        event = PushEvent(delta_phi=request.delta_phi, delta_phi_dot=request.delta_phi_dot)
+        event.header.stamp = to_time(self.t0 + acted)
+        self.push_events.publish(event)
         self.stats['pushes'] += 1
         response.success = True
         response.message = (f'pushed by {math.degrees(request.delta_phi):.2f} deg, '
