@@ -80,12 +80,13 @@ class GraphProbe:
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
-    def push(self, delta_phi: float, delta_phi_dot: float) -> str:
-        """Push the simulated pendulum now; return the sim's answer."""
+    def push(self, delta_phi: float, delta_phi_dot: float, at: float) -> str:
+        """Push the simulated pendulum at ROS time `at`; return the sim's answer."""
         from sbj_interfaces.srv import ApplyPush
+        from sbj_ros.convert import to_time
 
-        future = self.push_client.call_async(ApplyPush.Request(delta_phi=delta_phi,
-                                                               delta_phi_dot=delta_phi_dot))
+        future = self.push_client.call_async(ApplyPush.Request(
+            delta_phi=delta_phi, delta_phi_dot=delta_phi_dot, at=to_time(at)))
         deadline = time.monotonic() + 5.0
         while not future.done():
             if time.monotonic() > deadline:
@@ -225,8 +226,9 @@ class Demo:
     def push(self) -> None:
         """Take the ball away and push the pendulum as the paper's V.C did.
 
-        A hand is not a service call: the push is timed from the schedule, PUSH_LEAD_S before
-        a nominal impact, so that it makes there the deviation the paper measured.
+        The push is timed from the schedule, PUSH_LEAD_S before a nominal impact, so that it
+        makes there the deviation the paper measured; the request says when to act, so its
+        own latency does not matter.
         """
         self.run_verb('param', 'set', '/sbj/sim', 'ball', 'false')
         self.sleep(3.0)
@@ -247,10 +249,7 @@ class Demo:
         period = juggling_constants(load_params(), schedule.amplitude).period
         dphi, dphid = push_for_deviation(period, PUSH_LEAD_S, *PUSH_DEVIATION)
         side = schedule.side
-        delay = impact_t - PUSH_LEAD_S - self.probe.now_s()
-        if delay > 0:
-            time.sleep(delay)
-        answer = self.probe.push(side * dphi, side * dphid)
+        answer = self.probe.push(side * dphi, side * dphid, impact_t - PUSH_LEAD_S)
         self.say(f'push for a deviation of (3.9 deg, -53.5 deg/s) at the impact '
                  f'{schedule.impact_index}: {answer}; {self.scenario.recovery_s:.0f} s to '
                  'recover')

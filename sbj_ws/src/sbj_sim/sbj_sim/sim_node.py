@@ -172,7 +172,7 @@ class SimNode(Node):
 
     def on_push(self, request: ApplyPush.Request,
                 response: ApplyPush.Response) -> ApplyPush.Response:
-        """Push the pendulum at the next physics step."""
+        """Push the pendulum at the next physics step, or at the requested time."""
         if not (math.isfinite(request.delta_phi) and math.isfinite(request.delta_phi_dot)):
             response.success = False
             response.message = (f'push must be finite, got ({request.delta_phi}, '
@@ -183,9 +183,19 @@ class SimNode(Node):
             response.message = ('push too large: |delta_phi| <= 20 deg and |delta_phi_dot| <= '
                                 '5 rad/s')
             return response
+        at = to_seconds(request.at)
         with self.lock:
-            self.plant.push(request.delta_phi, request.delta_phi_dot)
-            acted = self.plant.t
+            if at == 0.0:
+                self.plant.push(request.delta_phi, request.delta_phi_dot)
+                acted = self.plant.t
+            else:
+                acted = self.sim_time(at)
+                if acted < self.plant.t:
+                    response.success = False
+                    response.message = (f'push time {at:.3f} s is {self.plant.t - acted:.3f} s '
+                                        'in the past; give a later time, or zero for now')
+                    return response
+                self.plant.push(request.delta_phi, request.delta_phi_dot, at=acted)
         event = PushEvent(delta_phi=request.delta_phi, delta_phi_dot=request.delta_phi_dot)
         event.header.stamp = to_time(self.t0 + acted)
         self.push_events.publish(event)
