@@ -9,6 +9,7 @@ import math
 import multiprocessing
 from pathlib import Path
 import sys
+import threading
 import time
 
 from sbj_model import ModelError, ModelParams, load_params
@@ -26,11 +27,17 @@ from sbj_planner.tables import (
     table_path,
 )
 
+#: One build at a time in a process. CasADi's solvers and the functions the lru caches share are
+#: not thread-safe: Dask workers with several threads, or several workers in one process
+#: (LocalCluster(processes=False)), crashed (malloc heap corruption) building two amplitudes.
+_BUILD_LOCK = threading.Lock()
+
 
 def build_and_save(params: ModelParams, amplitude_rad: float, grid: DeviationGrid,
                    settings: BuildSettings, out: Path) -> TableSummary:
     """Build one amplitude's table and write it (a worker process runs this)."""
-    table = build(params, amplitude_rad, grid=grid, settings=settings)
+    with _BUILD_LOCK:
+        table = build(params, amplitude_rad, grid=grid, settings=settings)
     table.save(table_path(out, amplitude_rad))
     return TableSummary.of(table)
 
@@ -125,7 +132,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not amplitudes_deg:
             return 0
     print(f'build_tables: {len(amplitudes_deg)} amplitudes x {grid.shape[0] * grid.shape[1]} '
-          f'entries, {args.solver}, N = {args.intervals}, {args.jobs} jobs, into {out}')
+          f'entries, {args.solver}, N = {args.intervals}, '
+          f'{f"on {args.scheduler}" if args.scheduler else f"{args.jobs} jobs"}, into {out}')
     started = time.perf_counter()
     rows: list[TableSummary] = []
     failures: list[str] = []
