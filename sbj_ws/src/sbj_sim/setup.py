@@ -22,6 +22,7 @@ setup(
             'monte_carlo = sbj_sim.monte_carlo:main',
             'sim_node = sbj_sim.sim_node:main',
             'simulate = sbj_sim.simulate:main',
+            'swing_up_study = sbj_sim.swing_up_study:main',
         ],
     },
 )

@@ -30,6 +30,7 @@ from sbj_planner.cycle import (
 from sbj_planner.cycle import transition_plan as entry_plan
 from sbj_planner.deviation import Deviation, Pending, SampleWindow, StateSample
 from sbj_planner.ladder import AmplitudeLadder
+from sbj_planner.swing_up import Handover, SwingUpController
 from sbj_planner.table_store import AmplitudeTable, TableEntry
 
 from sbj_sim.ball import DropEvent, ImpactEvent
@@ -89,6 +90,10 @@ class LoopConfig:
             juggling amplitude.
         ball_from_impact: the nominal impact the ball is dropped in for (the first ones
             after the start-up approach settle the swing).
+        swing_up_from_deg: start near rest at this amplitude and swing up to the juggling
+            amplitude with the paddle alone (sbj_planner.swing_up, parametric pumping), then
+            hand over to juggling without stopping; summary['swing_up_time_s'].
+        swing_up_timeout_s: give up the swing-up after this long [s].
         bias_gain: integral action on the deviation (beyond the paper; 0 is the paper's
             feedback), see JugglingCycle.request_for.
 
@@ -108,6 +113,8 @@ class LoopConfig:
     start_amplitude_deg: float | None = None
     bias_gain: float = 0.0
     ball_from_impact: int = 4
+    swing_up_from_deg: float | None = None
+    swing_up_timeout_s: float = 120.0
 
     def __post_init__(self) -> None:
         if self.feedback not in ('nearest', 'interpolated'):
@@ -200,8 +207,11 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
                           constants_of=lambda a: juggling_constants(planning, a),
                           nominal_of=tables.nominal, target_amplitude=amplitude,
                           step_interval=config.step_interval, bias_gain=config.bias_gain)
-    start_amp = math.radians(config.start_amplitude_deg if config.start_amplitude_deg
-                             is not None else config.amplitude_deg)
+    if config.swing_up_from_deg is not None:
+        start_amp = math.radians(config.swing_up_from_deg)
+    else:
+        start_amp = math.radians(config.start_amplitude_deg if config.start_amplitude_deg
+                                 is not None else config.amplitude_deg)
     plant_config = PlantConfig(
         seed=config.seed,
         sensors=SensorConfig(rate_hz=1000.0, angle_noise_deg=config.encoder_noise_deg))
@@ -233,10 +243,22 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
     def command(plan: PaddlePlan) -> None:
         plant.command(PaddleTrajectory(plan.start, plan.t - plan.start, plan.z, plan.z_dot))
 
-    # Until the approach, the paddle is told to hold still (the axis never goes uncommanded).
-    command(PaddlePlan(np.array([0.0, 10.0]), np.full(2, z_hold), np.zeros(2), np.zeros(2)))
-    # Alignment: wait for a peak, then the approach to the first strike a period later.
     first: ScheduledImpact | None = None
+    swing_up_time: float | None = None
+    if config.swing_up_from_deg is not None:
+        handover = _swing_up(plant, planning, amplitude, config, feed, command, decimation)
+        swing_up_time = handover.peak.t
+        approach = plan_approach(planning, amplitude, handover.peak, handover.peak_state)
+        first = cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
+        hold = PaddlePlan(np.array([plant.t + plant.dt, approach.transition.start]),
+                          np.full(2, approach.transition.z[0]), np.zeros(2), np.zeros(2))
+        constants = juggling_constants(planning, first.amplitude)
+        command(hold.then(approach.transition).then(strike_plan(
+            planning, constants, first.time - tau, first.time + tau, first.time)))
+    else:
+        # Until the approach, the paddle is told to hold still (never uncommanded).
+        command(PaddlePlan(np.array([0.0, 10.0]), np.full(2, z_hold), np.zeros(2), np.zeros(2)))
+    # Alignment: wait for a peak, then the approach to the first strike a period later.
     while first is None:
         if plant.t > 10.0:
             raise RuntimeError('no pendulum peak in the first 10 s; is it swinging?')
@@ -296,9 +318,42 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
         if progress is not None:
             progress((impact.time - first.time) / config.duration_s)
     feed(plant.advance(impact.time))
-    return _finish(records, ball_events, plant, config, cycle, first,
-                   time.perf_counter() - started, np.concatenate(times),
-                   np.concatenate(states), push_times)
+    result = _finish(records, ball_events, plant, config, cycle, first,
+                     time.perf_counter() - started, np.concatenate(times),
+                     np.concatenate(states), push_times)
+    result.summary['swing_up_time_s'] = swing_up_time
+    return result
+
+
+def _swing_up(plant: Plant, planning: ModelParams, amplitude: float, config: LoopConfig,
+              feed: Callable[[Any], None], command: Callable[[PaddlePlan], None],
+              decimation: int) -> Handover:
+    """Pump the swing with the paddle from near rest to the amplitude; return the hand-over.
+
+    The controller gets the measured samples at the publish rate and its plans take effect
+    as commanded; the plant advances one publish period at a time, shorter than the
+    controller's planning latency, so every plan is commanded before it starts.
+    """
+    controller = SwingUpController(planning, amplitude, 'pumping')
+    command(controller.start(plant.t, controller.z_hold))
+    period = decimation * plant.dt
+    while not controller.done:
+        if plant.t > config.swing_up_timeout_s:
+            raise RuntimeError(f'the swing-up from {config.swing_up_from_deg:g} deg did not '
+                               f'reach {math.degrees(amplitude):g} deg in '
+                               f'{config.swing_up_timeout_s:g} s ({controller.status.value})')
+        block = plant.advance(plant.t + period)
+        feed(block)
+        m = block.measurements
+        for i in range(0, len(m), decimation):
+            plan = controller.update(StateSample(float(m.t[i]), float(m.phi[i]),
+                                                 float(m.phi_dot[i])), float(m.z_p[i]))
+            if plan is not None:
+                command(plan)
+    handover = controller.handover
+    if handover is None:
+        raise RuntimeError('the swing-up ended without a hand-over')
+    return handover
 
 
 def _record(impact: ScheduledImpact, deviation: Deviation, cycle: JugglingCycle,

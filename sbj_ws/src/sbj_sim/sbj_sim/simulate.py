@@ -121,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar='T:DEG', help='at T s after the first impact, target DEG')
     parser.add_argument('--latency-ms', type=float, default=8.0,
                         help='from a nominal impact to its new trajectory acting')
+    parser.add_argument('--swing-up-from-deg', type=float, default=None,
+                        help='start near rest at this amplitude and swing up with the paddle '
+                        'alone, then juggle (beyond the paper)')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--table-dir', type=Path, default=None)
     parser.add_argument('--report', type=Path, default=None, help='write the JSON report here')
@@ -135,6 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (args.duration_s > 0 and math.isfinite(args.duration_s)):
         parser.error(f'--duration-s must be positive, got {args.duration_s}')
+    if args.swing_up_from_deg is not None and not 0.3 <= args.swing_up_from_deg < \
+            args.amplitude_deg:
+        parser.error(f'--swing-up-from-deg must lie in [0.3, {args.amplitude_deg:g}) deg, got '
+                     f'{args.swing_up_from_deg}')
     if not 0.0 <= args.encoder_noise_deg <= 1.0:
         parser.error(f'--encoder-noise-deg must lie in [0, 1], got {args.encoder_noise_deg}')
     try:
@@ -147,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             amplitude_deg=args.amplitude_deg, duration_s=args.duration_s,
             feedback=args.feedback, ball=args.ball, latency_s=args.latency_ms / 1000.0,
             encoder_noise_deg=args.encoder_noise_deg, seed=args.seed,
-            bias_gain=args.bias_gain,
+            bias_gain=args.bias_gain, swing_up_from_deg=args.swing_up_from_deg,
             pushes=() if args.push_at_s is None else (Push(
                 args.push_at_s, math.radians(args.push_deg[0]),
                 math.radians(args.push_deg[1])),),
@@ -185,6 +192,8 @@ def format_summary(result: LoopResult) -> str:
         f"relaxed entries used {s['relaxed_entries_used']}, clamped selections "
         f"{s['clamped_selections']}, paddle clamps {s['paddle_clamps']}",
     ]
+    if s.get('swing_up_time_s') is not None:
+        lines.append(f"swing-up with the paddle: {s['swing_up_time_s']:.1f} s to the hand-over")
     if s['recovery_half_swings']:
         lines.append(f"push recovery: {s['recovery_half_swings']} half-swings")
     return '\n'.join(lines)

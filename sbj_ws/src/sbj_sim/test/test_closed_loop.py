@@ -82,3 +82,12 @@ def test_simulate_cli_writes_a_report(tables, tmp_path: Path, capsys):
 def test_simulate_cli_bad_input(argv, message, capsys):
     assert main([*argv, '--duration-s', '2', '--quiet']) == 1
     assert message in capsys.readouterr().err
+
+
+def test_swing_up_from_2_deg_with_the_paddle_then_juggle(tables):
+    result = run(PARAMS, scaled(PARAMS, **MISMATCH), tables,
+                 LoopConfig(duration_s=8.0, swing_up_from_deg=2.0, encoder_noise_deg=0.01))
+    s = result.summary
+    assert s['swing_up_time_s'] is not None and s['swing_up_time_s'] <= 60.0
+    assert s['drops'] == 0 and s['ball_impacts'] >= 4
+    assert s['paddle_clamps']['position'] == 0 and s['paddle_clamps']['velocity'] == 0
