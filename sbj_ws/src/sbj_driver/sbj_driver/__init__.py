@@ -1,1 +1,3 @@
 """Hardware driver of the SBJ over CANopen."""
+
+from __future__ import annotations

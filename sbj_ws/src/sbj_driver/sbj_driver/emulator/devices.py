@@ -1,0 +1,496 @@
+"""Emulated CANopen devices on canopen `LocalNode`s: the CiA 402 drive and the CiA 406 encoder.
+
+canopen's `LocalNode` is an object dictionary with an SDO server and nothing more, so this
+module adds what a device does on its own (see /work/shared/notes/canopen-cia402.md):
+
+* NMT: boot-up after a reset, PRE-OPERATIONAL, and PDOs only while OPERATIONAL;
+* PDOs from the dictionary's own mapping (whatever the master configured by SDO):
+  synchronous RPDOs are applied to the dictionary at the next SYNC (through the write hooks, as
+  an SDO download would be), synchronous TPDOs are filled from it and sent on SYNC;
+* the drive: the CiA 402 power state machine (fault reset on the rising edge of controlword
+  bit 7, quick stop with option code 0x605A), Cyclic Synchronous Position with a following
+  error monitor (0x6065 window, 0x6066 time), software position limits (0x607D), the quick
+  stop ramp (0x6085), SYNC supervision, EMCY on faults, and fault injection;
+* the encoder: 0x6004 position value of the world's pendulum angle, single-turn.
+
+Every hook runs in the emulator network's notifier thread; the `Emulator` (emulator.py) guards
+them, because canopen drops a callback that raises.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import enum
+import logging
+from typing import Any
+
+import canopen
+from canopen.sdo import SdoAbortedError
+
+from sbj_driver.cia402 import (
+    MODE_CSP,
+    STATUS_FOLLOWING_ERROR,
+    STATUS_REMOTE,
+    STATUS_TARGET_FOLLOWED,
+    DriveState,
+    statusword_of,
+)
+from sbj_driver.emulator.world import EmulatedAxis
+from sbj_driver.units import Units
+
+__all__ = ['DriveEmulator', 'EmulatedNode', 'EncoderEmulator', 'FaultKind', 'TargetRecord']
+
+logger = logging.getLogger(__name__)
+
+_ABORT_VALUE_RANGE = 0x06090030
+
+ERROR_OVER_CURRENT = 0x2310
+ERROR_FOLLOWING = 0x8611
+ERROR_SYNC_LOST = 0x8700
+MAX_EXTRAPOLATED = 10
+"""Periods a missing target is bridged by extrapolation before the demand holds."""
+
+
+class FaultKind(enum.Enum):
+    """Faults the emulator can inject."""
+
+    OVER_CURRENT = 'over_current'
+    """The drive trips on over-current (0x2310): fault reaction, then FAULT."""
+    FOLLOWING_ERROR = 'following_error'
+    """The axis jams where it is; the demand runs on until the following error monitor trips
+    (0x8611). The jam clears with the fault reset."""
+    LOST_SYNC = 'lost_sync'
+    """The drive stops seeing SYNC (and so sends no TPDO); after its SYNC timeout it faults
+    (0x8700). Lasts until cleared."""
+    DRIVE_SILENT = 'drive_silent'
+    """The drive sends no TPDO but keeps following. Lasts until cleared."""
+    ENCODER_SILENT = 'encoder_silent'
+    """The pendulum encoder sends no TPDO. Lasts until cleared."""
+
+
+class EmulatedNode:
+    """NMT and PDO behaviour of a device on a `LocalNode` (subclasses add the application)."""
+
+    def __init__(self, network: canopen.Network, node_id: int, eds: str) -> None:
+        self.node: canopen.LocalNode = network.create_node(node_id, eds)
+        self.node.add_read_callback(self._read_hook)
+        self.node.add_write_callback(self._write_hook)
+        self.operational = False
+        self.silent = False
+        self._pending: list[Any] = []  # synchronous RPDO maps received since the last SYNC
+        self._sync_counts: dict[int, int] = {}
+        self._tpdos: list[Any] = []
+
+    @property
+    def node_id(self) -> int:
+        """Return the node id."""
+        return int(self.node.id)
+
+    # ---- NMT
+
+    def boot(self) -> None:
+        """Send the boot-up message and enter PRE-OPERATIONAL (after power-on or a reset)."""
+        self.operational = False
+        self._pending.clear()
+        self.node.nmt.send_command(0x82)  # state INITIALISING: sends the boot-up message
+        self.node.nmt.send_command(0x80)  # PRE-OPERATIONAL
+
+    def on_nmt(self, command: int) -> None:
+        """React to an NMT command addressed to this node (after canopen's own handling)."""
+        if command in (0x81, 0x82):
+            if command == 0x81:
+                self.reset_application()
+            self._reset_communication()
+            self.boot()
+        elif command == 0x01:
+            self._load_pdos()
+            self.operational = True
+        elif command in (0x02, 0x80):
+            self.operational = False
+
+    def reset_application(self) -> None:
+        """Reset the application objects (NMT reset node)."""
+        self.node.data_store.clear()
+
+    def _reset_communication(self) -> None:
+        for index in [i for i in self.node.data_store if 0x1000 <= i <= 0x1FFF]:
+            del self.node.data_store[index]
+
+    def _load_pdos(self) -> None:
+        """Read the PDO configuration the master left in the dictionary."""
+        node = self.node
+        node.rpdo.read()
+        node.tpdo.read()
+        for pdo_map in node.rpdo.map.values():
+            if self._on_rpdo not in pdo_map.callbacks:
+                pdo_map.add_callback(self._on_rpdo)
+        self._tpdos = [m for m in node.tpdo.map.values()
+                       if m.enabled and m.trans_type is not None and 1 <= m.trans_type <= 240]
+        self._sync_counts = {id(m): 0 for m in self._tpdos}
+
+    def _on_rpdo(self, pdo_map: Any) -> None:
+        """Take an RPDO: synchronous ones wait for the SYNC, others apply at once."""
+        try:
+            if not (self.operational and pdo_map.enabled):
+                return
+            if pdo_map.trans_type is not None and pdo_map.trans_type <= 240:
+                if pdo_map not in self._pending:
+                    self._pending.append(pdo_map)
+            else:
+                self._apply(pdo_map)
+        except Exception:  # canopen would drop this callback for good
+            logger.exception('emulator: RPDO of node %d failed', self.node_id)
+
+    def _apply(self, pdo_map: Any) -> None:
+        for var in pdo_map.map:
+            if var.length:
+                try:
+                    self.node.set_data(var.index, var.subindex, var.get_data())
+                except SdoAbortedError as err:
+                    logger.warning('emulator: node %d refused RPDO object 0x%04X: %s',
+                                   self.node_id, var.index, err)
+
+    def apply_pending(self) -> None:
+        """Apply the synchronous RPDOs received before this SYNC."""
+        pending, self._pending = self._pending, []
+        for pdo_map in pending:
+            self._apply(pdo_map)
+
+    def send_tpdos(self) -> None:
+        """Fill the synchronous TPDOs from the dictionary and send the ones due at this SYNC."""
+        if not self.operational or self.silent:
+            return
+        node = self.node
+        for pdo_map in self._tpdos:
+            key = id(pdo_map)
+            count = self._sync_counts[key] + 1
+            if count < pdo_map.trans_type:
+                self._sync_counts[key] = count
+                continue
+            self._sync_counts[key] = 0
+            for var in pdo_map.map:
+                if var.length:
+                    var.set_data(node.get_data(var.index, var.subindex))
+            pdo_map.transmit()
+
+    # ---- dictionary hooks (subclasses)
+
+    def _read_hook(self, index: int, subindex: int, od: Any) -> Any:
+        return None
+
+    def _write_hook(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        return None
+
+
+class EncoderEmulator(EmulatedNode):
+    """A CiA 406 single-turn encoder reading the world's pendulum angle."""
+
+    def __init__(self, network: canopen.Network, node_id: int, eds: str, units: Units) -> None:
+        super().__init__(network, node_id, eds)
+        self.units = units
+        self.angle_rad = 0.0
+
+    def _read_hook(self, index: int, subindex: int, od: Any) -> Any:
+        if index == 0x6004:
+            return self.units.encoder_counts_of(self.angle_rad)
+        if index in (0x6001, 0x6002, 0x6501):
+            return self.units.counts_per_rev
+        return None
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetRecord:
+    """What the drive did at one SYNC: wall time [s], latched target [counts], state, axis."""
+
+    t: float
+    target_counts: int
+    state: str
+    z: float
+    v: float
+
+
+class DriveEmulator(EmulatedNode):
+    """A CiA 402 servo drive in CSP driving an `EmulatedAxis`.
+
+    Args:
+        network: the emulator's network.
+        node_id: the drive's node id.
+        eds: its EDS file.
+        units: position and angle scaling (the driver's configuration).
+        axis: the motor.
+        sync_timeout_cycles: SYNC periods without a SYNC (while enabled) that fault the drive.
+        record_targets: how many SYNCs of `TargetRecord` to keep (0: none).
+
+    """
+
+    def __init__(self, network: canopen.Network, node_id: int, eds: str, units: Units,
+                 axis: EmulatedAxis, *, sync_timeout_cycles: int = 10,
+                 record_targets: int = 0) -> None:
+        super().__init__(network, node_id, eds)
+        self.units = units
+        self.axis = axis
+        self.sync_timeout_cycles = sync_timeout_cycles
+        self.state = DriveState.NOT_READY_TO_SWITCH_ON
+        self.mode = 0
+        self.error_code = 0
+        self.aux_angle_rad = 0.0
+        self._controlword = 0
+        self._target = units.counts_of(axis.z)
+        self._demand_m = axis.z
+        self._demand_velocity = 0.0
+        self._extrapolated = 0
+        self._over_window = 0
+        self._following = False
+        self._jammed = False
+        self.lost_sync = False
+        self._last_sync_step: int | None = None
+        self.records: collections.deque[TargetRecord] = collections.deque(
+            maxlen=max(record_targets, 1))
+        self._record = record_targets > 0
+        self.injected: list[str] = []
+        self._values: dict[tuple[int, int], int] = {}
+
+    # ---- the state machine
+
+    def power_on(self) -> None:
+        """Enter SWITCH ON DISABLED (automatic after NOT READY TO SWITCH ON) and boot."""
+        self.state = DriveState.SWITCH_ON_DISABLED
+        self.boot()
+
+    def reset_application(self) -> None:
+        """Reset the application (NMT reset node): faults without a cause clear."""
+        super().reset_application()
+        self._values.clear()
+        self._jammed = False
+        self.mode = 0
+        if not self.lost_sync:
+            self.error_code = 0
+            self.state = DriveState.SWITCH_ON_DISABLED
+
+    def _command(self, cw: int) -> None:
+        rising = bool(cw & 0x80) and not self._controlword & 0x80
+        self._controlword = cw
+        state = self.state
+        if state is DriveState.FAULT:
+            if rising and not self.lost_sync:
+                self.error_code = 0
+                self._jammed = False
+                self._following = False
+                self.state = DriveState.SWITCH_ON_DISABLED
+                if self.operational:
+                    self.node.emcy.reset()
+            return
+        if state is DriveState.FAULT_REACTION_ACTIVE or cw & 0x80:
+            return
+        disable_voltage = not cw & 0x02
+        quick_stop = cw & 0x06 == 0x02
+        shutdown = cw & 0x07 == 0x06
+        switch_on = cw & 0x0F == 0x07
+        enable = cw & 0x0F == 0x0F
+        new = state
+        if state is DriveState.SWITCH_ON_DISABLED:
+            if shutdown:
+                new = DriveState.READY_TO_SWITCH_ON
+        elif state is DriveState.READY_TO_SWITCH_ON:
+            if disable_voltage or quick_stop:
+                new = DriveState.SWITCH_ON_DISABLED
+            elif switch_on:
+                new = DriveState.SWITCHED_ON
+            elif enable:
+                new = DriveState.OPERATION_ENABLED
+        elif state is DriveState.SWITCHED_ON:
+            if disable_voltage or quick_stop:
+                new = DriveState.SWITCH_ON_DISABLED
+            elif shutdown:
+                new = DriveState.READY_TO_SWITCH_ON
+            elif enable:
+                new = DriveState.OPERATION_ENABLED
+        elif state is DriveState.OPERATION_ENABLED:
+            if disable_voltage:
+                new = DriveState.SWITCH_ON_DISABLED
+            elif quick_stop:
+                new = DriveState.QUICK_STOP_ACTIVE
+            elif shutdown:
+                new = DriveState.READY_TO_SWITCH_ON
+            elif switch_on:
+                new = DriveState.SWITCHED_ON
+        elif state is DriveState.QUICK_STOP_ACTIVE:
+            if disable_voltage:
+                new = DriveState.SWITCH_ON_DISABLED
+            elif enable and self._quick_stop_option() >= 5:
+                new = DriveState.OPERATION_ENABLED
+        if new is DriveState.OPERATION_ENABLED and state is not new:
+            self._demand_m = self.units.paddle_of(self._target)
+            self._demand_velocity = 0.0
+            self.axis.reset_reference()
+            self._over_window = 0
+        self.state = new
+
+    def _quick_stop_option(self) -> int:
+        return int(self._od_value(0x605A, 2))
+
+    def _od_value(self, index: int, default: int, subindex: int = 0) -> int:
+        """Return a parameter object's value (cached until the next write)."""
+        key = (index, subindex)
+        value = self._values.get(key)
+        if value is None:
+            try:
+                od = self.node.object_dictionary[index]
+                if subindex:
+                    od = od[subindex]
+                value = int(od.decode_raw(self.node.get_data(index, subindex)))
+            except (KeyError, SdoAbortedError):
+                value = default
+            self._values[key] = value
+        return value
+
+    def fault(self, code: int) -> None:
+        """Trip with an error code: fault reaction while powered, FAULT otherwise; EMCY."""
+        if self.state.faulted:
+            return
+        self.error_code = code
+        powered = self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE)
+        self.state = DriveState.FAULT_REACTION_ACTIVE if powered else DriveState.FAULT
+        if self.operational:
+            self.node.emcy.send(code, 0x01)
+
+    def inject(self, kind: FaultKind) -> None:
+        """Inject a fault (see `FaultKind`)."""
+        self.injected.append(kind.value)
+        if kind is FaultKind.OVER_CURRENT:
+            self.fault(ERROR_OVER_CURRENT)
+        elif kind is FaultKind.FOLLOWING_ERROR:
+            self._jammed = True
+        elif kind is FaultKind.LOST_SYNC:
+            self.lost_sync = True
+        elif kind is FaultKind.DRIVE_SILENT:
+            self.silent = True
+
+    def clear(self, kind: FaultKind) -> None:
+        """End a lasting injected fault (the drive stays in FAULT until reset)."""
+        if kind is FaultKind.LOST_SYNC:
+            self.lost_sync = False
+        elif kind is FaultKind.DRIVE_SILENT:
+            self.silent = False
+        elif kind is FaultKind.FOLLOWING_ERROR:
+            self._jammed = False
+
+    # ---- SYNC
+
+    def on_sync(self, step: int) -> bool:
+        """Take the SYNC of world step `step`; return False if the drive did not see it."""
+        if not self.operational:
+            return False
+        if self.lost_sync:
+            last = self._last_sync_step
+            if (self.state is DriveState.OPERATION_ENABLED and last is not None
+                    and step - last > self.sync_timeout_cycles):
+                self.fault(ERROR_SYNC_LOST)
+            return False
+        self._last_sync_step = step
+        self.send_tpdos()
+        self.apply_pending()
+        return True
+
+    def record(self, t: float) -> None:
+        """Keep what the drive latched at this SYNC (for tests and the limiter check)."""
+        if self._record:
+            self.records.append(TargetRecord(t, self._target, self.state.value, self.axis.z,
+                                             self.axis.v))
+
+    def move(self, fresh: bool = True) -> tuple[float, float]:
+        """Advance the axis one period in the current state; return its (z, z') at the end.
+
+        fresh: a target was latched at this period's SYNC. Without one (a SYNC missed) the
+        demand goes on at its last velocity for up to `MAX_EXTRAPOLATED` periods, then holds,
+        as CSP drives bridge a late target.
+        """
+        axis = self.axis
+        state = self.state
+        if state is DriveState.OPERATION_ENABLED and self.mode == MODE_CSP:
+            if fresh:
+                demand = self.units.paddle_of(self._clamped_target())
+                self._demand_velocity = (demand - self._demand_m) / axis.dt
+                self._extrapolated = 0
+            elif self._extrapolated < MAX_EXTRAPOLATED:
+                demand = self._demand_m + self._demand_velocity * axis.dt
+                self._extrapolated += 1
+            else:
+                demand = self._demand_m
+                self._demand_velocity = 0.0
+            self._demand_m = demand
+            if self._jammed:
+                axis.brake(axis.limits.a_max)
+            else:
+                axis.follow(demand)
+            self._check_following(demand)
+        elif state in (DriveState.QUICK_STOP_ACTIVE, DriveState.FAULT_REACTION_ACTIVE):
+            decel = self._od_value(0x6085, 0) / self.units.paddle.counts_per_meter
+            axis.brake(decel)
+            if axis.v == 0.0:
+                if state is DriveState.FAULT_REACTION_ACTIVE:
+                    self.state = DriveState.FAULT
+                elif self._quick_stop_option() in (1, 2, 3, 4):
+                    self.state = DriveState.SWITCH_ON_DISABLED
+        else:
+            # Not in CSP or not powered: the axis is held (it is at rest in every normal case).
+            axis.brake(axis.limits.a_max)
+        return axis.z, axis.v
+
+    def _clamped_target(self) -> int:
+        low = self._od_value(0x607D, -(2**31), 1)
+        high = self._od_value(0x607D, 2**31 - 1, 2)
+        return min(max(self._target, low), high) if low < high else self._target
+
+    def _check_following(self, demand_m: float) -> None:
+        error = self.units.counts_of(demand_m) - self.units.counts_of(self.axis.z)
+        window = self._od_value(0x6065, 0)
+        if window and abs(error) > window:
+            self._over_window += 1
+            timeout_ms = self._od_value(0x6066, 0)
+            if self._over_window * self.axis.dt * 1000.0 > timeout_ms:
+                self._following = True
+                self.fault(ERROR_FOLLOWING)
+        else:
+            self._over_window = 0
+
+    # ---- dictionary hooks
+
+    def _read_hook(self, index: int, subindex: int, od: Any) -> Any:
+        if index == 0x6041:
+            word = statusword_of(self.state) | STATUS_REMOTE
+            if self.state is DriveState.OPERATION_ENABLED and self.mode == MODE_CSP:
+                word |= STATUS_TARGET_FOLLOWED
+            if self._following:
+                word |= STATUS_FOLLOWING_ERROR
+            return word
+        if index == 0x6064:
+            return self.units.counts_of(self.axis.z)
+        if index == 0x606C:
+            return round(self.axis.v * self.units.paddle.counts_per_meter)
+        if index == 0x6062:
+            return self.units.counts_of(self._demand_m)
+        if index == 0x60F4:
+            return self.units.counts_of(self._demand_m) - self.units.counts_of(self.axis.z)
+        if index == 0x6061:
+            return self.mode
+        if index == 0x603F:
+            return self.error_code
+        if index == 0x1001:
+            return 0x01 if self.error_code else 0x00
+        if index == 0x20A0:
+            return self.units.encoder_counts_of(self.aux_angle_rad)
+        return None
+
+    def _write_hook(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        if index == 0x6040:
+            self._command(int(od.decode_raw(data)))
+        elif index == 0x6060:
+            mode = int(od.decode_raw(data))
+            if mode not in (0, MODE_CSP):
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            self.mode = mode
+        elif index == 0x607A:
+            self._target = int(od.decode_raw(data))
+        self._values.clear()
