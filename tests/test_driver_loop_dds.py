@@ -1,0 +1,50 @@
+"""The graph juggling on the real driver code path: driver_node against its drive emulator."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+import time
+
+from graph_harness import Graph, Observer, build_tables
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+DROPPED = 2
+
+
+@pytest.fixture(scope='module')
+def driver_graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Graph, Observer]]:
+    build_tables([20.0])
+    graph = Graph(Path(tmp_path_factory.mktemp('driver_logs')))
+    observer = Observer()
+    graph.start('tables', 'sbj_planner', 'table_server', '-p', 'amplitudes_deg:=[20.0]')
+    graph.start('deviation', 'sbj_planner', 'deviation_node')
+    graph.start('commander', 'sbj_planner', 'commander_node', '-p', 'amplitudes_deg:=[20.0]')
+    graph.start('driver', 'sbj_driver', 'driver_node', '-p', 'emulate:=true')
+    observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
+    try:
+        yield graph, observer
+    finally:
+        observer.close()
+        codes = graph.stop_all()
+        assert all(code == 0 for code in codes.values()), codes
+
+
+def test_juggles_30_s_with_the_emulated_drive(driver_graph: tuple[Graph, Observer]) -> None:
+    _, observer = driver_graph
+    start = time.monotonic()
+    observer.wait_for(lambda: time.monotonic() - start > 30.0, 40.0, '30 s of juggling')
+    with observer.lock:
+        deviations = [m for t, m in observer.deviations if t >= start]
+        phases = [m.phase for t, m in observer.balls if t >= start]
+    assert len(deviations) >= 30
+    dphi = np.degrees([m.delta_phi for m in deviations])
+    dphid = np.degrees([m.delta_phi_dot for m in deviations])
+    print(f'driver loop 30 s: delta_phi {dphi.mean():+.3f} +- {dphi.std():.3f} deg, '
+          f'delta_phi_dot {dphid.mean():+.2f} +- {dphid.std():.2f} deg/s')
+    # Within 1.5 times the sim_node run's bounds (0.1 deg, 1 deg/s).
+    assert dphi.std() <= 0.15
+    assert dphid.std() <= 1.5
+    assert DROPPED not in phases
