@@ -280,10 +280,13 @@ class SimNode(Node):
             self.get_logger().fatal(f'physics stopped: {type(err).__name__}: {err}')
 
     def publish_samples(self, block: object, decimation: int) -> None:
-        """Publish every decimation-th sensor sample of a block as a JointState."""
+        """Publish every decimation-th sensor sample of a block, ending with its newest one.
+
+        The newest sample goes out at once: the deviation at an impact waits for the first
+        sample after it, so an older one would only add latency.
+        """
         m = block.measurements  # type: ignore[attr-defined]
-        start = (-round(float(m.t[0]) * self.physics_rate_hz) % decimation) if len(m) else 0
-        for i in range(start, len(m), decimation):
+        for i in range((len(m) - 1) % decimation, len(m), decimation):
             self.states.publish(joint_state(self.t0 + float(m.t[i]), float(m.phi[i]),
                                             float(m.phi_dot[i]), float(m.z_p[i]),
                                             float(m.z_p_dot[i])))
