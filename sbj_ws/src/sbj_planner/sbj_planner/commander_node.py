@@ -87,6 +87,10 @@ class CommanderNode(Node):
         step_rungs = declare(self, 'amplitude_step_rungs', 1,
                              'Table steps per amplitude step (1: 1 deg, 0.5 deg above 28 deg).',
                              low=1, high=12).value
+        bias_gain = declare(self, 'bias_gain', 0.0,
+                            'Integral action on the deviation (beyond the paper; 0 is the '
+                            "paper's feedback): cancels the steady deviation a model error "
+                            'leaves after every half-swing.', low=0.0, high=1.0).value
         self.feedback = declare(self, 'feedback', 'nearest',
                                 'Feedback: nearest (the paper\'s (29)) or interpolated.',
                                 additional_constraints='one of: nearest, interpolated').value
@@ -108,7 +112,7 @@ class CommanderNode(Node):
         self.cycle = JugglingCycle(
             params=self.params, ladder=self.ladder, constants_of=self.constants_of,
             nominal_of=self.nominal_of, target_amplitude=math.radians(amplitude_deg),
-            step_interval=step_interval, step_rungs=step_rungs)
+            step_interval=step_interval, step_rungs=step_rungs, bias_gain=bias_gain)
         for amplitude in self.ladder.amplitudes:
             self.nominal_of(amplitude)
         # Compile the approach problem now: compiling it at the first peak takes longer than
@@ -172,6 +176,8 @@ class CommanderNode(Node):
                 self.cycle.step_interval = parameter.value
             elif parameter.name == 'amplitude_step_rungs':
                 self.cycle.step_rungs = parameter.value
+            elif parameter.name == 'bias_gain':
+                self.cycle.bias_gain = parameter.value
         self.publish_status()
         return SetParametersResult(successful=True)
 
