@@ -22,6 +22,7 @@ setup(
             'table_server = sbj_planner.table_server:main',
             'commander_node = sbj_planner.commander_node:main',
             'build_tables = sbj_planner.build_tables:main',
+            'plot_tables = sbj_planner.plot_tables:main',
         ],
     },
 )

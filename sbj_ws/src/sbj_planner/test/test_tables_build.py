@@ -60,3 +60,13 @@ def test_table_for_other_parameters_is_refused(table_20, tmp_path: Path):
     assert tables.load(path, PARAMS).relaxed.sum() == table_20.relaxed.sum()
     with pytest.raises(TableFileError, match='other model parameters'):
         tables.load(path, scaled(PARAMS, m1=1.05))
+
+
+def test_plot_tables_draws_figure_5(table_20, tmp_path: Path):
+    from sbj_planner.plot_tables import main
+
+    directory = tmp_path / 'tables'
+    table_20.save(tables.table_path(directory, table_20.amplitude))
+    out = tmp_path / 'fig5.png'
+    assert main(['--amplitude-deg', '20', '--table-dir', str(directory), '-o', str(out)]) == 0
+    assert out.stat().st_size > 20_000
