@@ -124,6 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--swing-up-from-deg', type=float, default=None,
                         help='start near rest at this amplitude and swing up with the paddle '
                         'alone, then juggle (beyond the paper)')
+    parser.add_argument('--identification-run', type=Path, default=None, metavar='DIR',
+                        help='instead of juggling: record free swings with the paddle held at '
+                        '--paddle-positions into bags under DIR, for sbj_analysis identify')
+    parser.add_argument('--paddle-positions', type=float, nargs='+',
+                        default=[0.02, 0.09, 0.16], metavar='Z_M')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--table-dir', type=Path, default=None)
     parser.add_argument('--report', type=Path, default=None, help='write the JSON report here')
@@ -144,6 +149,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                      f'{args.swing_up_from_deg}')
     if not 0.0 <= args.encoder_noise_deg <= 1.0:
         parser.error(f'--encoder-noise-deg must lie in [0, 1], got {args.encoder_noise_deg}')
+    if args.identification_run is not None:
+        return identification_main(args)
     try:
         planning = load_params(args.params)
         true_robot = plant_params(args.true_params or args.params, args.scale)
@@ -175,6 +182,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.plot is not None:
         plot(result, args.plot)
         print(f'simulate: plot in {args.plot}')
+    return 0
+
+
+def identification_main(args: argparse.Namespace) -> int:
+    """Record the identification runs the arguments ask for."""
+    from sbj_sim.identification_run import record_identification_runs
+
+    try:
+        true_robot = plant_params(args.true_params or args.params, args.scale)
+        bags = record_identification_runs(
+            true_robot, args.identification_run, paddle_positions=args.paddle_positions,
+            release_deg=args.amplitude_deg, duration_s=args.duration_s,
+            encoder_noise_deg=args.encoder_noise_deg, seed=args.seed)
+    except (ModelError, PlantError, ValueError, OSError) as err:
+        print(f'simulate: {err}', file=sys.stderr)
+        return 1
+    for bag in bags:
+        print(f'simulate: identification run in {bag}')
+    print('simulate: identify with: ros2 run sbj_analysis identify '
+          + ' '.join(str(b) for b in bags) + ' -o identified.yaml')
     return 0
 
 
