@@ -31,7 +31,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from sbj_planner.alignment import PeakDetector, plan_approach
+from sbj_planner.alignment import Peak, PeakDetector, plan_approach
 from sbj_planner.cycle import (
     CyclePlan,
     JugglingCycle,
@@ -42,6 +42,7 @@ from sbj_planner.cycle import (
 )
 from sbj_planner.deviation import Deviation, StateSample
 from sbj_planner.ladder import PAPER_AMPLITUDES_DEG, AmplitudeLadder
+from sbj_planner.swing_up import SwingUpController, SwingUpError
 from sbj_planner.table_store import TableEntry
 
 FEEDBACK_MODES = ('nearest', 'interpolated')
@@ -118,8 +119,14 @@ class CommanderNode(Node):
         # Compile the approach problem now: compiling it at the first peak takes longer than
         # the half-swing it has.
         transition_problem(self.params, self.ladder.amplitudes[0], relaxed=True)
+        self.swing_up_below_deg = declare(
+            self, 'swing_up_below_deg', 18.0,
+            'At start, a pendulum swinging below this amplitude is first swung up with the '
+            'paddle alone (mode swing_up), then juggling starts on its own [deg].',
+            low=0.0, high=30.0, read_only=True).value
         self.mode = 'aligning'
-        self.peaks = PeakDetector(min_amplitude=math.radians(5.0))
+        self.swing_up: SwingUpController | None = None
+        self.peaks = PeakDetector(min_amplitude=math.radians(0.3))
         self.last_state: np.ndarray | None = None
         self.impacts: dict[int, ScheduledImpact] = {}
         self.planned: set[int] = set()
@@ -199,14 +206,57 @@ class CommanderNode(Node):
         except (ValueError, IndexError):
             return
         self.last_state = np.array([sample[1], sample[2], z_p, z_p_dot])
+        if self.mode == 'swing_up':
+            self.pump(StateSample(*sample), z_p)
+            return
         if self.mode != 'aligning':
             return
         peak = self.peaks.add(StateSample(*sample))
         if peak is None:
             return
+        if abs(peak.phi) < math.radians(self.swing_up_below_deg):
+            self.start_swing_up(z_p)
+            return
+        self.align(peak, np.array([peak.phi, 0.0, z_p, 0.0]))
+
+    def start_swing_up(self, z_p: float) -> None:
+        """Swing the pendulum up with the paddle alone (parametric pumping)."""
+        try:
+            self.swing_up = SwingUpController(self.params, self.cycle.active_amplitude,
+                                              'pumping')
+            hold = self.swing_up.start(self.now_s() + 0.005, self.swing_up.z_hold)
+        except SwingUpError as err:
+            self.get_logger().error(f'cannot swing up: {err}')
+            return
+        self.mode = 'swing_up'
+        self.publish_paddle(hold)
+        self.publish_status()
+        self.get_logger().info(
+            f'swinging up to {math.degrees(self.cycle.active_amplitude):g} deg with the paddle')
+
+    def pump(self, sample: StateSample, z_p: float) -> None:
+        """Feed the swing-up; hand over to juggling when it is done."""
+        assert self.swing_up is not None
+        try:
+            plan = self.swing_up.update(sample, z_p)
+        except SwingUpError as err:
+            self.get_logger().error(f'swing-up stopped: {err}', throttle_duration_sec=5.0)
+            return
+        if plan is not None:
+            self.publish_paddle(plan)
+        handover = self.swing_up.handover
+        if self.swing_up.done and handover is not None:
+            self.get_logger().info(
+                f'swung up: {math.degrees(handover.amplitude):.2f} deg at {handover.peak.t:.3f} s;'
+                ' juggling')
+            self.mode = 'aligning'
+            self.align(handover.peak, handover.peak_state)
+
+    def align(self, peak: Peak, peak_state: np.ndarray) -> None:
+        """Plan the approach from a peak to the first strike and start juggling."""
         try:
             approach = plan_approach(self.params, self.cycle.active_amplitude, peak,
-                                     np.array([peak.phi, 0.0, z_p, 0.0]))
+                                     peak_state)
         except (RuntimeError, ValueError) as err:
             self.get_logger().warning(f'no approach from the peak at {peak.t:.3f} s: {err}; '
                                       'waiting for the next peak')
@@ -307,11 +357,15 @@ class CommanderNode(Node):
             del self.impacts[index]
             self.planned.discard(index)
 
-    def publish_plan(self, paddle: PaddlePlan, next_impact: ScheduledImpact) -> None:
-        """Publish the paddle trajectory and the next nominal impact, then the status."""
+    def publish_paddle(self, paddle: PaddlePlan) -> None:
+        """Publish a paddle trajectory."""
         self.trajectories.publish(plan_trajectory(paddle.start, paddle.t.tolist(),
                                                   paddle.z.tolist(), paddle.z_dot.tolist(),
                                                   paddle.z_ddot.tolist()))
+
+    def publish_plan(self, paddle: PaddlePlan, next_impact: ScheduledImpact) -> None:
+        """Publish the paddle trajectory and the next nominal impact, then the status."""
+        self.publish_paddle(paddle)
         self.impacts[next_impact.index] = next_impact
         self.schedules.publish(ImpactSchedule(
             impact_time=to_time(next_impact.time), side=next_impact.side,
