@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 import time
 
-from graph_harness import AMPLITUDES_DEG, Graph, Observer, build_tables, ros2
+from graph_harness import AMPLITUDES_DEG, Graph, Observer, build_tables, ros2, start_planner
 import numpy as np
 import pytest
 
@@ -27,10 +27,7 @@ def running(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Graph, O
     build_tables(AMPLITUDES_DEG)
     graph = Graph(Path(tmp_path_factory.mktemp('graph_logs')))
     observer = Observer()
-    start_tables(graph)
-    graph.start('deviation', 'sbj_planner', 'deviation_node')
-    graph.start('commander', 'sbj_planner', 'commander_node', '-p',
-                f'amplitudes_deg:={AMPLITUDE_LIST}')
+    start_planner(graph, AMPLITUDES_DEG)
     graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'encoder_noise_deg:=0.01')
     observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
     try:

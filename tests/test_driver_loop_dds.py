@@ -6,7 +6,7 @@ from collections.abc import Iterator
 from pathlib import Path
 import time
 
-from graph_harness import Graph, Observer, build_tables
+from graph_harness import Graph, Observer, build_tables, start_planner
 import numpy as np
 import pytest
 
@@ -19,9 +19,7 @@ def driver_graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Gra
     build_tables([20.0])
     graph = Graph(Path(tmp_path_factory.mktemp('driver_logs')))
     observer = Observer()
-    graph.start('tables', 'sbj_planner', 'table_server', '-p', 'amplitudes_deg:=[20.0]')
-    graph.start('deviation', 'sbj_planner', 'deviation_node')
-    graph.start('commander', 'sbj_planner', 'commander_node', '-p', 'amplitudes_deg:=[20.0]')
+    start_planner(graph, [20.0])
     graph.start('driver', 'sbj_driver', 'driver_node', '-p', 'emulate:=true')
     observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
     try:

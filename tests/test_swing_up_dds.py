@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 import time
 
-from graph_harness import Graph, Observer, build_tables
+from graph_harness import Graph, Observer, build_tables, start_planner
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -17,10 +17,7 @@ def test_swings_up_from_2_deg_and_juggles(tmp_path: Path) -> None:
     graph = Graph(tmp_path)
     observer = Observer()
     try:
-        graph.start('tables', 'sbj_planner', 'table_server', '-p', 'amplitudes_deg:=[20.0]')
-        graph.start('deviation', 'sbj_planner', 'deviation_node')
-        graph.start('commander', 'sbj_planner', 'commander_node', '-p',
-                    'amplitudes_deg:=[20.0]')
+        start_planner(graph, [20.0])
         graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'start_amplitude_deg:=2.0')
         observer.wait_for(lambda: observer.status() is not None
                           and observer.status().mode == 'swing_up', 60.0,
