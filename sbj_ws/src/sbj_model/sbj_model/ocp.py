@@ -19,14 +19,23 @@ per (parameters, N, substeps, solver, relaxed) serves every amplitude and every 
 it is built once with `ca.nlpsol`, cached, and reused for every solve. A second solver instance
 with warm-start options is built on the first warm-started solve. Solves on one problem object
 are not thread-safe.
+
+`jit=True` (for online re-planning) builds the same NLP, same variables, constraints, objective
+and bounds, as an MX graph in which the N RK4 steps are one `map` of a single stage Function that
+is compiled to C together with its derivatives (gcc, about 2 s once per process). The Hessian of
+the Lagrangian then costs about 0.25 ms an evaluation instead of 1.4 ms; solutions agree with the
+SX build to 1e-13.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
 import enum
 import functools
 import math
+import os
+import tempfile
 import time
 from typing import Any, Literal
 
@@ -34,7 +43,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sbj_model.errors import InfeasibleAmplitudeError
+from sbj_model.errors import InfeasibleAmplitudeError, SolverError
 from sbj_model.juggling import JugglingConstants, check_amplitude, striking_motion
 from sbj_model.model import STATE_SIZE, FloatArray, StateTrajectory, integrator_step_dt
 from sbj_model.params import ModelParams
@@ -62,6 +71,11 @@ _BOUND_RELAXATION = 1e-8
 # The relaxed objective spans 60 to 1e7 (1e4 per squared degree); fatrop does not scale the
 # NLP and fails from large deviations (the push of Section V.C) unless it is scaled down.
 _RELAXED_OBJECTIVE_SCALE = 1e-2
+#: C compiler flags of the jit build; -O2 compiles the stage functions in about 2 s.
+_JIT_FLAGS = ('-O2',)
+#: How many levels of derivatives of the stage function the jit build compiles (the Hessian of
+#: the Lagrangian is a forward derivative of a reverse one).
+_JIT_DERIVATIVE_DEPTH = 3
 
 
 class SolveStatus(enum.Enum):
@@ -188,8 +202,8 @@ def _bounds(params: ModelParams, n: int, reserves: tuple[float, float]
 class _CompiledNlp:
     """One parametric NLP and its solver instances (cold, and warm when first needed)."""
 
-    def __init__(self, nlp: dict[str, ca.SX], solver: str, lbx: FloatArray, ubx: FloatArray,
-                 guess: ca.Function, *, objective_scale: float) -> None:
+    def __init__(self, nlp: dict[str, ca.SX] | dict[str, ca.MX], solver: str, lbx: FloatArray,
+                 ubx: FloatArray, guess: ca.Function, *, objective_scale: float) -> None:
         self._nlp = nlp
         self.objective_scale = objective_scale
         self.solver_name = solver
@@ -197,34 +211,68 @@ class _CompiledNlp:
         self.lbg = np.zeros(nlp['g'].numel())
         self.ubg = self.lbg.copy()
         self.guess = guess
-        self._solvers: dict[tuple[bool, int | None], ca.Function] = {}
+        self._solvers: dict[tuple[bool, int | None, tuple[tuple[str, Any], ...]],
+                            ca.Function] = {}
         self.solver(warm=False)
 
-    def solver(self, *, warm: bool, max_iter: int | None = None) -> ca.Function:
-        """Return the solver instance, building it on first use."""
-        key = (warm, max_iter)
+    def solver(self, *, warm: bool, max_iter: int | None = None,
+               plugin_options: Mapping[str, Any] | None = None) -> ca.Function:
+        """Return the solver instance, building it on first use.
+
+        plugin_options are merged last into the plugin's own options (the 'fatrop' or 'ipopt'
+        dict); each distinct set is one more cached instance.
+        """
+        extra = tuple(sorted((plugin_options or {}).items()))
+        key = (warm, max_iter, extra)
         if key not in self._solvers:
             options = _solver_options(self.solver_name, self._nlp['g'].numel(), warm=warm,
                                       max_iter=max_iter)
+            options[self.solver_name].update(dict(extra))
             name = (f'sbj_transition_{self.solver_name}{"_warm" if warm else ""}'
-                    f'{"" if max_iter is None else f"_{max_iter}"}')
+                    f'{"" if max_iter is None else f"_{max_iter}"}'
+                    f'{f"_{len(self._solvers)}" if extra else ""}')
             self._solvers[key] = ca.nlpsol(name, self.solver_name, self._nlp, options)
         return self._solvers[key]
 
 
 @functools.lru_cache(maxsize=32)
 def _compiled_nlp(params: ModelParams, n_intervals: int, substeps: int, solver: str,
-                  relaxed: bool, reserves: tuple[float, float]) -> _CompiledNlp:
-    step = integrator_step_dt(params, substeps)
+                  relaxed: bool, reserves: tuple[float, float], jit: bool = False
+                  ) -> _CompiledNlp:
     n = n_intervals
+    if jit:
+        return _compiled_nlp_jit(params, n, substeps, solver, relaxed, reserves)
+    step = integrator_step_dt(params, substeps)
     w = ca.SX.sym('w', n * _STAGE + STATE_SIZE)
     p = ca.SX.sym('p', _N_P)
     dt = p[_P_DURATION] / n
+    xs, us = _stages(w, n)
+    nlp, scale = _transcription(w, p, [step(xs[k], us[k], dt) for k in range(n)], relaxed)
+    lbx, ubx = _bounds(params, n, reserves)
+    return _CompiledNlp(nlp, solver, lbx, ubx, _initial_guess_function(params, n, substeps),
+                        objective_scale=scale)
+
+
+def _stages(w: Any, n: int) -> tuple[list[Any], list[Any]]:
+    """Return the node states x_0..x_N and controls u_0..u_N-1 of the stage-wise vector w."""
     xs = [w[k * _STAGE:k * _STAGE + STATE_SIZE] for k in range(n + 1)]
     us = [w[k * _STAGE + STATE_SIZE] for k in range(n)]
+    return xs, us
+
+
+def _transcription(w: Any, p: Any, next_states: list[Any], relaxed: bool
+                   ) -> tuple[dict[str, Any], float]:
+    """Return the NLP dict and its objective scale, given F(x_k, u_k) for k = 0..N-1.
+
+    Rows stage by stage (continuity, then the initial state after stage 0, the final state
+    last), as fatrop's structure detection reads them; SX or MX alike.
+    """
+    n = len(next_states)
+    xs, us = _stages(w, n)
+    dt = p[_P_DURATION] / n
     constraints = []
     for k in range(n):
-        constraints.append(xs[k + 1] - step(xs[k], us[k], dt))
+        constraints.append(xs[k + 1] - next_states[k])
         if k == 0:
             constraints.append(xs[0] - p[_P_START])
     target = p[_P_TARGET]
@@ -238,10 +286,46 @@ def _compiled_nlp(params: ModelParams, n_intervals: int, substeps: int, solver: 
         constraints.append(xs[n] - target)
         objective = effort
         scale = 1.0
-    nlp = {'x': w, 'p': p, 'f': scale * objective, 'g': ca.vertcat(*constraints)}
+    return {'x': w, 'p': p, 'f': scale * objective, 'g': ca.vertcat(*constraints)}, scale
+
+
+def _jit_options(depth: int) -> dict[str, Any]:
+    # Temporary C files go to the system's temporary folder: a node's working directory may
+    # not be writable.
+    options: dict[str, Any] = {
+        'jit': True, 'compiler': 'shell',
+        'jit_options': {'flags': list(_JIT_FLAGS), 'verbose': False,
+                        'directory': tempfile.gettempdir() + os.sep}}
+    if depth > 0:
+        options['der_options'] = _jit_options(depth - 1)
+    return options
+
+
+def _compiled_nlp_jit(params: ModelParams, n: int, substeps: int, solver: str, relaxed: bool,
+                      reserves: tuple[float, float]) -> _CompiledNlp:
+    """Return the NLP of `_compiled_nlp` as MX with one mapped, C-compiled RK4 stage."""
+    step = integrator_step_dt(params, substeps)
+    s_sym, u_sym, dt_sym = ca.SX.sym('s', STATE_SIZE), ca.SX.sym('u'), ca.SX.sym('dt')
+    try:
+        stage = ca.Function('sbj_transition_stage', [s_sym, u_sym, dt_sym],
+                            [step(s_sym, u_sym, dt_sym)], ['s', 'u', 'dt'], ['s_next'],
+                            _jit_options(_JIT_DERIVATIVE_DEPTH))
+    except RuntimeError as err:
+        raise SolverError(f'the jit build of the transition problem needs a C compiler (gcc) '
+                          f'on the PATH; install one or use jit=False ({err})') from err
+    w = ca.MX.sym('w', n * _STAGE + STATE_SIZE)
+    p = ca.MX.sym('p', _N_P)
+    xs, us = _stages(w, n)
+    mapped = stage.map(n, 'serial')(ca.horzcat(*xs[:n]), ca.horzcat(*us), p[_P_DURATION] / n)
+    nlp, scale = _transcription(w, p, [mapped[:, k] for k in range(n)], relaxed)
     lbx, ubx = _bounds(params, n, reserves)
-    return _CompiledNlp(nlp, solver, lbx, ubx, _initial_guess_function(params, n, substeps),
-                        objective_scale=scale)
+    try:
+        return _CompiledNlp(nlp, solver, lbx, ubx, _initial_guess_function(params, n, substeps),
+                            objective_scale=scale)
+    except RuntimeError as err:
+        raise SolverError(f'the jit build of the transition problem failed to compile its '
+                          f'derivatives; check the C compiler (gcc) or use jit=False ({err})'
+                          ) from err
 
 
 def _initial_guess_function(params: ModelParams, n: int, substeps: int) -> ca.Function:
@@ -293,7 +377,8 @@ class TransitionProblem:
     def __init__(self, params: ModelParams, constants: JugglingConstants, *, n_intervals: int,
                  substeps: int, solver: str, relaxed: bool,
                  reserves: tuple[float, float] = (PLANNING_ACCELERATION_RESERVE,
-                                                  PLANNING_STROKE_RESERVE)) -> None:
+                                                  PLANNING_STROKE_RESERVE),
+                 jit: bool = False) -> None:
         self.params = params
         self.constants = constants
         self.n_intervals = n_intervals
@@ -305,7 +390,9 @@ class TransitionProblem:
         self.target_state.setflags(write=False)
         self.t = np.linspace(0.0, self.duration, n_intervals + 1)
         self.t.setflags(write=False)
-        self._nlp = _compiled_nlp(params, n_intervals, substeps, solver, relaxed, reserves)
+        self.jit = jit
+        self._nlp = _compiled_nlp(params, n_intervals, substeps, solver, relaxed, reserves,
+                                  jit)
 
     def parameter_vector(self, initial_state: ArrayLike) -> FloatArray:
         """Return the NLP parameter p = [initial_state, target, duration]."""
@@ -319,22 +406,50 @@ class TransitionProblem:
         guess_array: FloatArray = np.asarray(guess, dtype=np.float64).ravel()
         return np.clip(guess_array, self._nlp.lbx, self._nlp.ubx)
 
+    def primal_vector(self, states: ArrayLike, controls: ArrayLike) -> FloatArray:
+        """Return the NLP's primal vector of a trajectory: states [N + 1, 4], controls [N]."""
+        n = self.n_intervals
+        x = np.asarray(states, dtype=float)
+        u = np.asarray(controls, dtype=float)
+        if x.shape != (n + 1, STATE_SIZE) or u.shape != (n,):
+            raise ValueError(f'need states [{n + 1}, {STATE_SIZE}] and controls [{n}], got '
+                             f'{x.shape} and {u.shape}')
+        w = np.empty(n * _STAGE + STATE_SIZE)
+        for k in range(n):
+            w[k * _STAGE:k * _STAGE + STATE_SIZE] = x[k]
+            w[k * _STAGE + STATE_SIZE] = u[k]
+        w[n * _STAGE:] = x[n]
+        return w
+
     def solve(self, initial_state: ArrayLike, warm_start: WarmStart | None = None, *,
-              max_iter: int | None = None) -> TransitionSolution:
+              max_iter: int | None = None, primal_guess: ArrayLike | None = None,
+              plugin_options: Mapping[str, Any] | None = None) -> TransitionSolution:
         """Solve from initial_state (the state at t_i,l^+), optionally warm-started.
 
         max_iter caps the solver's iterations (a capped solve that stops reports FAILED).
+        primal_guess (a `primal_vector`, no duals) replaces the default starting point of a
+        solve with the cold options; it excludes warm_start. plugin_options override the
+        solver plugin's options (for example fatrop's mu_init and tol).
         """
         p = self.parameter_vector(initial_state)
         args: dict[str, Any] = {'p': p, 'lbx': self._nlp.lbx, 'ubx': self._nlp.ubx,
                                 'lbg': self._nlp.lbg, 'ubg': self._nlp.ubg}
-        if warm_start is None:
-            args['x0'] = self.initial_guess(initial_state)
-        else:
+        if warm_start is not None and primal_guess is not None:
+            raise ValueError('give warm_start (primal and dual) or primal_guess, not both')
+        if warm_start is not None:
             args['x0'] = warm_start.x
             args['lam_x0'] = warm_start.lam_x
             args['lam_g0'] = warm_start.lam_g
-        solver = self._nlp.solver(warm=warm_start is not None, max_iter=max_iter)
+        elif primal_guess is not None:
+            guess = np.asarray(primal_guess, dtype=float).ravel()
+            if guess.shape != self._nlp.lbx.shape:
+                raise ValueError(f'primal_guess has {guess.size} values, the NLP has '
+                                 f'{self._nlp.lbx.size}; build it with primal_vector')
+            args['x0'] = np.clip(guess, self._nlp.lbx, self._nlp.ubx)
+        else:
+            args['x0'] = self.initial_guess(initial_state)
+        solver = self._nlp.solver(warm=warm_start is not None, max_iter=max_iter,
+                                  plugin_options=plugin_options)
         started = time.perf_counter()
         result = solver(**args)
         elapsed = time.perf_counter() - started
@@ -367,14 +482,15 @@ def transition_problem(params: ModelParams, amplitude_rad: float, *,
                        n_intervals: int = DEFAULT_INTERVALS, solver: SolverName = 'fatrop',
                        relaxed: bool = False, substeps: int = DEFAULT_SUBSTEPS,
                        acceleration_reserve: float = PLANNING_ACCELERATION_RESERVE,
-                       stroke_reserve: float = PLANNING_STROKE_RESERVE
-                       ) -> TransitionProblem:
+                       stroke_reserve: float = PLANNING_STROKE_RESERVE,
+                       jit: bool = False) -> TransitionProblem:
     """Return the compiled transition problem (22), or (27) if relaxed, at amplitude Phi [rad].
 
     The reserves (fraction of u_max, metres of stroke at each end) keep the plans a little
     inside the paddle's limits for the limiter's discrete-time tracking; 0 gives the paper's
-    bounds exactly. Raises InfeasibleAmplitudeError when a juggling constraint fails before
-    any solve.
+    bounds exactly. jit compiles the stage dynamics and their derivatives to C (see the module
+    docstring; raises SolverError without a C compiler). Raises InfeasibleAmplitudeError when a
+    juggling constraint fails before any solve.
     """
     if not (0.0 <= acceleration_reserve < 0.5 and 0.0 <= stroke_reserve < 0.02):
         raise ValueError(f'reserves must lie in [0, 0.5) of u_max and [0, 0.02) m, got '
@@ -387,7 +503,8 @@ def transition_problem(params: ModelParams, amplitude_rad: float, *,
     constants = check_amplitude(params, amplitude_rad)
     return TransitionProblem(params, constants, n_intervals=int(n_intervals),
                              substeps=int(substeps), solver=solver, relaxed=bool(relaxed),
-                             reserves=(float(acceleration_reserve), float(stroke_reserve)))
+                             reserves=(float(acceleration_reserve), float(stroke_reserve)),
+                             jit=bool(jit))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

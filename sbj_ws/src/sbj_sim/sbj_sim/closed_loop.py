@@ -36,6 +36,11 @@ from sbj_planner.table_store import AmplitudeTable, TableEntry
 from sbj_sim.ball import DropEvent, ImpactEvent
 from sbj_sim.plant import Plant, PlantConfig, SensorConfig
 
+#: nearest: the paper's (29); interpolated: bilinear in the table; online: (27) solved from the
+#: measured deviation within the strike window (sbj_planner.online), the table's interpolated
+#: entry where the solve misses its deadline.
+FEEDBACK_MODES = ('nearest', 'interpolated', 'online')
+
 #: A push acts this long before the nominal impact whose deviation it is meant to cause [s]:
 #: then the velocity estimate at the impact no longer spans the jump of the state.
 PUSH_LEAD_S = 0.1
@@ -117,8 +122,8 @@ class LoopConfig:
     swing_up_timeout_s: float = 120.0
 
     def __post_init__(self) -> None:
-        if self.feedback not in ('nearest', 'interpolated'):
-            raise ValueError(f"feedback must be 'nearest' or 'interpolated', got "
+        if self.feedback not in FEEDBACK_MODES:
+            raise ValueError(f'feedback must be one of {", ".join(FEEDBACK_MODES)}, got '
                              f'{self.feedback!r}')
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
             raise ValueError(f'duration_s must be positive, got {self.duration_s}')
@@ -222,7 +227,14 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
     peaks = PeakDetector(min_amplitude=math.radians(5.0))
     tau = planning.tau
     u_strike = striking_acceleration(planning)
-    interpolate = config.feedback == 'interpolated'
+    interpolate = config.feedback in ('interpolated', 'online')
+    online = None
+    if config.feedback == 'online':
+        from sbj_planner.online import OnlinePlanner, OnlineSource
+
+        planner = OnlinePlanner(planning, tables.ladder.amplitudes)
+        planner.prewarm()
+        online = OnlineSource(planner)
     sample_count = 0
     times: list[np.ndarray] = []
     states: list[np.ndarray] = []
@@ -311,6 +323,8 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
         request = cycle.request_for(impact, result)
         entry = tables.table(request.amplitude).select(request.delta_phi, request.delta_phi_dot,
                                                        request.side, interpolate=interpolate)
+        if online is not None:
+            entry = online.select(request, entry) or entry
         plan = cycle.plan(request, entry_plan(entry, cycle.transition_start(impact), u_strike))
         command(plan.paddle)
         records.append(_record(impact, result, cycle, entry))
@@ -322,6 +336,10 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
                      time.perf_counter() - started, np.concatenate(times),
                      np.concatenate(states), push_times)
     result.summary['swing_up_time_s'] = swing_up_time
+    if online is not None:
+        timing = online.planner.summary()
+        result.summary['online'] = {'answers': online.answers, 'fallbacks': online.fallbacks,
+                                    'timing': dataclasses.asdict(timing)}
     return result
 
 

@@ -24,7 +24,7 @@ from sbj_planner.tables import (
     table_path,
 )
 
-from sbj_sim.closed_loop import LoopConfig, LoopResult, Push, TableSet, run
+from sbj_sim.closed_loop import FEEDBACK_MODES, LoopConfig, LoopResult, Push, TableSet, run
 from sbj_sim.plant import PlantError, plant_params
 
 
@@ -114,7 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     ball = parser.add_mutually_exclusive_group()
     ball.add_argument('--ball', dest='ball', action='store_true', default=True)
     ball.add_argument('--no-ball', dest='ball', action='store_false')
-    parser.add_argument('--feedback', choices=('nearest', 'interpolated'), default='nearest')
+    parser.add_argument('--feedback', choices=FEEDBACK_MODES, default='nearest',
+                        help='nearest (29), interpolated, or online re-planning of (27)')
     parser.add_argument('--bias-gain', type=float, default=0.0,
                         help='integral action on the deviation (beyond the paper; 0: off)')
     parser.add_argument('--amplitude-step', type=parse_step, action='append', default=[],

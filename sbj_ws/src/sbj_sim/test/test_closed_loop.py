@@ -91,3 +91,15 @@ def test_swing_up_from_2_deg_with_the_paddle_then_juggle(tables):
     assert s['swing_up_time_s'] is not None and s['swing_up_time_s'] <= 60.0
     assert s['drops'] == 0 and s['ball_impacts'] >= 4
     assert s['paddle_clamps']['position'] == 0 and s['paddle_clamps']['velocity'] == 0
+
+
+def test_online_replanning_answers_in_time_and_recovers_faster(tables):
+    push = Push(3.0, math.radians(3.9), math.radians(-53.5))
+    online = run(PARAMS, PARAMS, tables, LoopConfig(duration_s=25.0, ball=False,
+                                                     feedback='online', pushes=(push,)))
+    table = run(PARAMS, PARAMS, tables, LoopConfig(duration_s=25.0, ball=False,
+                                                    pushes=(push,)))
+    timing = online.summary['online']['timing']
+    assert online.summary['online']['answers'] >= 20
+    assert timing['deadline_missed'] + timing['failed'] <= 2
+    assert online.summary['recovery_half_swings'][0] < table.summary['recovery_half_swings'][0]
