@@ -21,6 +21,7 @@ from sbj_model import (
     ModelParams,
     juggling_constants,
     load_params,
+    striking_acceleration,
     transition_problem,
 )
 from sbj_ros.convert import pendulum_of, plan_trajectory, to_seconds, to_time
@@ -39,13 +40,15 @@ from sbj_planner.cycle import (
     ScheduledImpact,
     TransitionRequest,
     strike_plan,
+    transition_plan,
 )
 from sbj_planner.deviation import Deviation, StateSample
 from sbj_planner.ladder import PAPER_AMPLITUDES_DEG, AmplitudeLadder
+from sbj_planner.online import OnlinePlanner, OnlineSource
 from sbj_planner.swing_up import SwingUpController, SwingUpError
 from sbj_planner.table_store import TableEntry
 
-FEEDBACK_MODES = ('nearest', 'interpolated')
+FEEDBACK_MODES = ('nearest', 'interpolated', 'online')
 
 
 @dataclass
@@ -93,8 +96,12 @@ class CommanderNode(Node):
                             "paper's feedback): cancels the steady deviation a model error "
                             'leaves after every half-swing.', low=0.0, high=1.0).value
         self.feedback = declare(self, 'feedback', 'nearest',
-                                'Feedback: nearest (the paper\'s (29)) or interpolated.',
-                                additional_constraints='one of: nearest, interpolated').value
+                                'Feedback: nearest (the paper\'s (29)), interpolated, or online '
+                                '(27) solved here from the measured deviation, the table as '
+                                'the fallback; online needs it set at start (the solver is '
+                                'compiled then).',
+                                additional_constraints='one of: nearest, interpolated, online'
+                                ).value
         self.answer_margin_s = declare(
             self, 'answer_margin_s', 0.015,
             'The table answer must arrive this long before the transition starts (tau after '
@@ -110,6 +117,11 @@ class CommanderNode(Node):
             raise StartupError(f'feedback must be one of {", ".join(FEEDBACK_MODES)}, got '
                                f'{self.feedback!r}')
         self.table_amplitudes: AmplitudeLadder | None = None
+        self.online: OnlineSource | None = None
+        if self.feedback == 'online':
+            planner = OnlinePlanner(self.params, self.ladder.amplitudes)
+            planner.prewarm()
+            self.online = OnlineSource(planner)
         self.cycle = JugglingCycle(
             params=self.params, ladder=self.ladder, constants_of=self.constants_of,
             nominal_of=self.nominal_of, target_amplitude=math.radians(amplitude_deg),
@@ -173,6 +185,11 @@ class CommanderNode(Node):
                 return SetParametersResult(
                     successful=False, reason=f'feedback must be one of '
                     f'{", ".join(FEEDBACK_MODES)}, got {parameter.value!r}')
+            elif (parameter.name == 'feedback' and parameter.value == 'online'
+                  and self.online is None):
+                return SetParametersResult(
+                    successful=False, reason='online feedback compiles its solver at start: '
+                    'restart the commander with -p feedback:=online')
         for parameter in parameters:
             if parameter.name == 'amplitude_deg':
                 self.cycle.set_target(math.radians(parameter.value))
@@ -293,6 +310,13 @@ class CommanderNode(Node):
         request = self.cycle.request_for(impact, deviation)
         self.planned.add(impact.index)
         deadline = self.cycle.transition_start(impact) - self.answer_margin_s
+        if self.feedback == 'online' and self.online is not None:
+            entry = self.online.select(request)
+            if entry is not None and self.now_s() <= deadline:
+                self.execute(self.cycle.plan(request, transition_plan(
+                    entry, self.cycle.transition_start(impact),
+                    striking_acceleration(self.params))))
+                return
         if not self.client.service_is_ready():
             self.fall_back(request, 'table service not available')
             return
