@@ -42,6 +42,7 @@ import numpy as np
 from sbj_model import ModelParams, load_params, scaled
 from sbj_planner.deviation import LEFT, RIGHT
 from sbj_planner.online import (
+    NEAR_PLUGIN_OPTIONS,
     OnlinePlanner,
     OnlineResult,
     Outcome,
@@ -219,11 +220,13 @@ def answer_all(planner: OnlinePlanner, deviations: Deviations, guess: Guess | No
             for side, dphi, dphid in deviations]
 
 
-def answer_warm(planner: OnlinePlanner, deviations: Deviations) -> list[SolveStats]:
-    """Answer in order, each solve warm-started (primal and dual) from the previous one.
+def answer_direct(planner: OnlinePlanner, deviations: Deviations, *, warm: bool = False,
+                  plugin_options: dict[str, float] | None = None) -> list[SolveStats]:
+    """Answer in order with TransitionProblem.solve directly, no iteration cap.
 
-    sbj_model's warm-start options (small initial barrier and bound push), no iteration cap;
-    the time is the solver's and the strike integration's.
+    warm: each solve warm-started (primal and dual, sbj_model's warm-start options) from the
+    previous one; else from the default first guess with plugin_options. The time is the
+    solver's and the strike integration's.
     """
     amplitude = planner.amplitudes[0]
     problem = planner.problem(amplitude)
@@ -231,8 +234,9 @@ def answer_warm(planner: OnlinePlanner, deviations: Deviations) -> list[SolveSta
     out = []
     for side, dphi, dphid in deviations:
         started = time.perf_counter()
-        solution = problem.solve(planner.start_state(amplitude, dphi, dphid),
-                                 warm_start=previous.warm_start)
+        start = planner.start_state(amplitude, dphi, dphid)
+        solution = (problem.solve(start, warm_start=previous.warm_start) if warm
+                    else problem.solve(start, plugin_options=plugin_options))
         elapsed = time.perf_counter() - started
         if solution.success:
             previous = solution
@@ -243,7 +247,7 @@ def answer_warm(planner: OnlinePlanner, deviations: Deviations) -> list[SolveSta
             outcome=outcome, elapsed_s=elapsed, solver_s=solution.solve_time_s,
             iterations=solution.iterations, iteration_cap=-1,
             solver_status=solution.status.value, cost=solution.cost,
-            final_error=solution.final_error, guess='warm'))
+            final_error=solution.final_error, guess='warm' if warm else 'default'))
     return out
 
 
@@ -343,7 +347,7 @@ def timing(params: ModelParams, tables: TableSet, repeats: int, samples: int,
         for label, who, guess in rows:
             print(timed(label, lambda w=who, d=devs, g=guess: answer_all(w, d, g), budget)[0])
         print(timed('previous solution, primal and dual, warm-start options, no cap',
-                    lambda d=devs: answer_warm(unchained, d), budget)[0])
+                    lambda d=devs: answer_direct(unchained, d, warm=True), budget)[0])
     # Up to 60 iterations and 1 s, to see how many each starting point needs.
     probe = OnlinePlanner(params, [amplitude], n_intervals=n, chain=False, max_iter=60,
                           budget_s=1.0)
@@ -361,6 +365,8 @@ def timing(params: ModelParams, tables: TableSet, repeats: int, samples: int,
             nominal, states=mirror_states(nominal.states, side)))]
     for label, guess in guesses:
         print(timed(label, lambda g=guess: answer_all(probe, pushes, g), budget)[0])
+    print(timed('default first guess, mu_init 0.1 (NEAR_PLUGIN_OPTIONS)', lambda: answer_direct(
+        probe, pushes, plugin_options=NEAR_PLUGIN_OPTIONS), budget)[0])
     uniform = sequences[2][1]
     print(f'\nbuilds, uniform set, N = {n} (load {load()}), times in ms:\n{HEADER}')
     # A budget of 1 s: the iteration cap must not cut these; 'over 25 ms' counts the misses.

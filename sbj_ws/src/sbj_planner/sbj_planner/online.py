@@ -11,32 +11,34 @@ entry; when it is not there in time the caller uses the table's entry instead (`
 Choices, each measured (docs/benchmarks.md, "Online re-planning"):
 
 - The NLP is sbj_model's (27) built with `jit=True`: the 60 RK4 stages are one mapped Function
-  compiled to C with its derivatives, about 0.55 ms an interior-point iteration instead of
-  about 1.8 ms. Building it costs a few seconds once per process, in `prewarm`.
-- Starting point. Interior-point methods warm-start poorly, and fatrop takes no duals. From
-  the previous solution with sbj_model's warm-start options (small barrier and bound push,
-  its duals), a solve took a median of 54 and up to 163 iterations over deviations drawn in
-  +-1 deg, +-10 deg/s, and up to 58 in the recovery from a push. What helps is a primal guess
-  close to the answer: the table's interpolated entry while the deviation lies on the table's
-  grid (a median of 11 iterations instead of 14 over the deviations of a closed-loop run), and
-  during the recovery from a push, whose deviation moves by about 0.3 deg and 5 deg/s a
-  half-swing, the previous answer. A far guess is worse than the problem's default first
-  guess (the cubic paddle motion): from the V.C push 41 iterations from the clamped table
-  entry, 38 from a near-nominal answer, 23 from the default. So a solve starts from the given
-  table entry unless it is clamped, else from the previous answer at that amplitude if its
-  deviation lies within CHAIN_RADIUS, else from the default.
+  compiled to C with its derivatives, about 0.6 ms an interior-point iteration instead of
+  about 1.9 ms. Building it costs a few seconds once per process, in `prewarm`.
+- Starting point. Interior-point methods warm-start poorly (fatrop 1.1 has no
+  warm_start_init_point option). From the previous solution with sbj_model's warm-start
+  options (small barrier and bound push, its duals), a solve took a median of 54 and up to 163
+  iterations over deviations drawn in +-1 deg, +-10 deg/s, and up to 58 in the recovery from a
+  push. What helps is a primal guess close to the answer: the table's interpolated entry while
+  the deviation lies on the table's grid (a median of 11 iterations instead of 14 over the
+  deviations of a closed-loop run), and during the recovery from a push, whose deviation moves
+  by about 0.3 deg and 5 deg/s a half-swing, the previous answer. A far guess is worse than
+  the problem's default first guess (the cubic paddle motion): from the V.C push 41 iterations
+  from the clamped table entry, 48 from the answer to the nominal deviation, 23 from the
+  default. So a solve starts from the given table entry unless it is clamped, else from the
+  previous answer at that amplitude if its deviation lies within CHAIN_RADIUS, else from the
+  default.
 - Initial barrier: fatrop's default mu_init = 0.1 inside the paper's interval (23), 10 beyond
-  it, where the default spent 44 iterations on the V.C push against 23 (NEAR_ and
+  it, where the default spent 43 iterations on the V.C push against 23 (NEAR_ and
   FAR_PLUGIN_OPTIONS).
 - The deadline. A CasADi solve cannot be interrupted from Python, and fatrop has neither a
-  wall-clock limit nor an iteration callback. So each solve gets an iteration cap that fits
-  the budget at the recently measured time per iteration (the median of the last few solves;
-  at most max_iter, above every converged solve measured), and the wall time of the whole
-  answer is checked afterwards: over budget_s or not converged, the answer is withheld (None)
-  and counted, and the caller uses the table, which answers in microseconds. A worker process
-  with a timeout would bound the caller's wait exactly, but the abandoned solve would keep one
-  of the two cores busy into the next half-swing, and every process would compile and warm
-  its own solver; with the cap, a slow machine costs a fallback rather than a late answer.
+  wall-clock limit nor an iteration callback (it never calls nlpsol's `iteration_callback`).
+  So each solve gets an iteration cap that fits the budget at the recently measured time per
+  iteration (the median of the last few solves; at most max_iter, above every converged solve
+  measured), and the wall time of the whole answer is checked afterwards: over budget_s or
+  not converged, the answer is withheld (None) and counted, and the caller uses the table,
+  which answers in microseconds. A worker process with a timeout would bound the caller's
+  wait exactly, but the abandoned solve would keep one of the two cores busy into the next
+  half-swing, and every process would compile and warm its own solver; with the cap, a slow
+  machine costs a fallback rather than a late answer.
 
 Pure: numpy, casadi and sbj_model; no ROS. Not thread-safe (one solver instance is shared by
 every amplitude): call `plan` from one thread.
