@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+import contextlib
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -139,3 +140,16 @@ class Observer:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         self.thread.join(timeout=2)
+
+
+@contextlib.contextmanager
+def observed_graph(log_dir: Path) -> Iterator[tuple[Graph, Observer]]:
+    """Yield an empty graph and its observer; on exit stop every node, which must exit 0."""
+    graph = Graph(log_dir)
+    observer = Observer()
+    try:
+        yield graph, observer
+    finally:
+        observer.close()
+        codes = graph.stop_all()
+    assert all(code == 0 for code in codes.values()), codes

@@ -7,7 +7,15 @@ import math
 from pathlib import Path
 import time
 
-from graph_harness import AMPLITUDES_DEG, Graph, Observer, build_tables, ros2, start_planner
+from graph_harness import (
+    AMPLITUDES_DEG,
+    Graph,
+    Observer,
+    build_tables,
+    observed_graph,
+    ros2,
+    start_planner,
+)
 import numpy as np
 import pytest
 
@@ -25,17 +33,11 @@ def start_tables(graph: Graph) -> None:
 @pytest.fixture(scope='module')
 def running(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Graph, Observer]]:
     build_tables(AMPLITUDES_DEG)
-    graph = Graph(Path(tmp_path_factory.mktemp('graph_logs')))
-    observer = Observer()
-    start_planner(graph, AMPLITUDES_DEG)
-    graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'encoder_noise_deg:=0.01')
-    observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
-    try:
+    with observed_graph(Path(tmp_path_factory.mktemp('graph_logs'))) as (graph, observer):
+        start_planner(graph, AMPLITUDES_DEG)
+        graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'encoder_noise_deg:=0.01')
+        observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
         yield graph, observer
-    finally:
-        observer.close()
-        codes = graph.stop_all()
-        assert all(code == 0 for code in codes.values()), codes
 
 
 def test_juggles_60_s_at_20_deg(running: tuple[Graph, Observer]) -> None:

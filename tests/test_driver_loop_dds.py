@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 import time
 
-from graph_harness import Graph, Observer, build_tables, start_planner
+from graph_harness import Graph, Observer, build_tables, observed_graph, start_planner
 import numpy as np
 import pytest
 
@@ -22,17 +22,11 @@ DROPPED = 2
 @pytest.fixture(scope='module')
 def driver_graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Graph, Observer]]:
     build_tables([20.0])
-    graph = Graph(Path(tmp_path_factory.mktemp('driver_logs')))
-    observer = Observer()
-    start_planner(graph, [20.0])
-    graph.start('driver', 'sbj_driver', 'driver_node', '-p', 'emulate:=true')
-    observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
-    try:
+    with observed_graph(Path(tmp_path_factory.mktemp('driver_logs'))) as (graph, observer):
+        start_planner(graph, [20.0])
+        graph.start('driver', 'sbj_driver', 'driver_node', '-p', 'emulate:=true')
+        observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
         yield graph, observer
-    finally:
-        observer.close()
-        codes = graph.stop_all()
-        assert all(code == 0 for code in codes.values()), codes
 
 
 def test_juggles_30_s_with_the_emulated_drive(driver_graph: tuple[Graph, Observer]) -> None:

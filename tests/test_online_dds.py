@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 import time
 
-from graph_harness import Graph, Observer, build_tables
+from graph_harness import build_tables, observed_graph
 import numpy as np
 import pytest
 
@@ -15,9 +15,7 @@ DROPPED = 2
 
 def test_juggles_with_online_feedback(tmp_path: Path) -> None:
     build_tables([20.0])
-    graph = Graph(tmp_path)
-    observer = Observer()
-    try:
+    with observed_graph(tmp_path) as (graph, observer):
         graph.start('tables', 'sbj_planner', 'table_server', '-p', 'amplitudes_deg:=[20.0]',
                     '-p', 'build_missing:=false')
         graph.start('deviation', 'sbj_planner', 'deviation_node')
@@ -40,7 +38,3 @@ def test_juggles_with_online_feedback(tmp_path: Path) -> None:
         assert len(deviations) >= 20
         assert dphi.std() <= 0.1 and dphid.std() <= 1.0
         assert DROPPED not in phases
-    finally:
-        observer.close()
-        codes = graph.stop_all()
-    assert all(code == 0 for code in codes.values()), codes

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 import time
 
-from graph_harness import Graph, Observer, build_tables, start_planner
+from graph_harness import build_tables, observed_graph, start_planner
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -14,9 +14,7 @@ DROPPED = 2
 
 def test_swings_up_from_2_deg_and_juggles(tmp_path: Path) -> None:
     build_tables([20.0])
-    graph = Graph(tmp_path)
-    observer = Observer()
-    try:
+    with observed_graph(tmp_path) as (graph, observer):
         start_planner(graph, [20.0])
         graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'start_amplitude_deg:=2.0')
         observer.wait_for(lambda: observer.status() is not None
@@ -34,7 +32,3 @@ def test_swings_up_from_2_deg_and_juggles(tmp_path: Path) -> None:
         assert swing_up_s < 60.0
         assert DROPPED not in phases
         assert 'swung up' in graph.log('commander')
-    finally:
-        observer.close()
-        codes = graph.stop_all()
-    assert all(code == 0 for code in codes.values()), codes

@@ -13,7 +13,7 @@ from sbj_model import (
     transition_problem,
 )
 
-from sbj_planner.cycle import PaddlePlan, ScheduledImpact
+from sbj_planner.cycle import PaddlePlan, ScheduledImpact, strike_plan
 from sbj_planner.deviation import LEFT, RIGHT, StateSample
 
 
@@ -55,6 +55,19 @@ class Approach:
     first_impact: ScheduledImpact
     transition: PaddlePlan
     predicted_error: tuple[float, float]
+
+    def paddle_plan(self, params: ModelParams, hold_from: float) -> PaddlePlan:
+        """Return hold (from hold_from) + approach + the first strike.
+
+        The axis is never left without a command until the first deviation is answered.
+        """
+        start = self.transition.start
+        hold = PaddlePlan(np.array([min(hold_from, start - 1e-3), start]),
+                          np.full(2, self.transition.z[0]), np.zeros(2), np.zeros(2))
+        first, tau = self.first_impact, params.tau
+        constants = juggling_constants(params, first.amplitude)
+        return hold.then(self.transition).then(strike_plan(
+            params, constants, first.time - tau, first.time + tau, first.time))
 
 
 def plan_approach(params: ModelParams, amplitude: float, peak: Peak,

@@ -39,7 +39,6 @@ from sbj_planner.cycle import (
     PaddlePlan,
     ScheduledImpact,
     TransitionRequest,
-    strike_plan,
     transition_plan,
 )
 from sbj_planner.deviation import Deviation, StateSample
@@ -160,9 +159,8 @@ class CommanderNode(Node):
         self.get_logger().info(f'commander node up: target {amplitude_deg:g} deg, feedback '
                                f'{self.feedback}, waiting for the first peak')
 
-    @functools.lru_cache(maxsize=64)  # noqa: B019 (one commander a process, lives as long)
     def constants_of(self, amplitude: float) -> JugglingConstants:
-        """Return the juggling constants of an amplitude."""
+        """Return the juggling constants of an amplitude (sbj_model caches them)."""
         return juggling_constants(self.params, amplitude)
 
     @functools.lru_cache(maxsize=64)  # noqa: B019
@@ -284,17 +282,8 @@ class CommanderNode(Node):
                 'the next peak')
             return
         first = self.cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
-        tau = self.params.tau
-        # Hold the paddle where it is until the approach starts: the axis is never left
-        # without a command.
-        # Starting a little ahead: a trajectory that begins in the robot's past is cut to now.
-        hold = PaddlePlan(np.array([min(self.now_s() + 0.005, approach.transition.start - 1e-3),
-                                    approach.transition.start]),
-                          np.full(2, approach.transition.z[0]), np.zeros(2), np.zeros(2))
-        plan = hold.then(approach.transition).then(strike_plan(
-            self.params, self.constants_of(first.amplitude), first.time - tau,
-            first.time + tau, first.time))
-        self.publish_plan(plan, first)
+        # The hold starts a little ahead: a trajectory that begins in the robot's past is cut.
+        self.publish_plan(approach.paddle_plan(self.params, self.now_s() + 0.005), first)
         self.mode = 'juggling'
         self.get_logger().info(
             f'aligned to the peak at {peak.t:.3f} s ({math.degrees(peak.phi):.2f} deg); first '

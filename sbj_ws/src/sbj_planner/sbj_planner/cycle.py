@@ -218,21 +218,3 @@ class JugglingCycle:
         plan = plan.then(strike_plan(params, constants, t_after - tau, t_after + tau, t_after))
         next_impact = ScheduledImpact(impact.index + 1, t_next, -impact.side, amplitude)
         return CyclePlan(plan, next_impact, used_fallback)
-
-    def approach_plan(self, now: float, z_now: float, first: ScheduledImpact,
-                      approach: TableEntry | None) -> PaddlePlan:
-        """Return the motion from the paddle at rest to the first strike and through it."""
-        constants = self.constants_of(first.amplitude)
-        u = striking_acceleration(self.params)
-        strike = strike_plan(self.params, constants, first.time - self.params.tau,
-                             first.time + self.params.tau, first.time)
-        if approach is None:
-            raise ValueError('the first strike needs an approach motion')
-        start = first.time - self.params.tau - float(approach.t[-1])
-        if start < now - 1e-9:
-            raise ValueError(f'the approach would have to start {now - start:.3f} s ago')
-        lead = PaddlePlan(np.array([now, start]), np.array([z_now, z_now]), np.zeros(2),
-                          np.zeros(2)) if start > now + 1e-6 else None
-        body = transition_plan(approach, start, u).then(strike)
-        return body if lead is None else lead.then(body)
-

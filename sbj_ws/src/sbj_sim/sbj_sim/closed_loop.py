@@ -25,7 +25,6 @@ from sbj_planner.cycle import (
     JugglingCycle,
     PaddlePlan,
     ScheduledImpact,
-    strike_plan,
 )
 from sbj_planner.cycle import transition_plan as entry_plan
 from sbj_planner.deviation import Deviation, Pending, SampleWindow, StateSample
@@ -225,7 +224,6 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
     decimation = max(1, round(plant_config.physics_rate_hz / config.publish_rate_hz))
     window = SampleWindow(keep_s=2.0)
     peaks = PeakDetector(min_amplitude=math.radians(5.0))
-    tau = planning.tau
     u_strike = striking_acceleration(planning)
     interpolate = config.feedback in ('interpolated', 'online')
     online = None
@@ -262,11 +260,7 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
         swing_up_time = handover.peak.t
         approach = plan_approach(planning, amplitude, handover.peak, handover.peak_state)
         first = cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
-        hold = PaddlePlan(np.array([plant.t + plant.dt, approach.transition.start]),
-                          np.full(2, approach.transition.z[0]), np.zeros(2), np.zeros(2))
-        constants = juggling_constants(planning, first.amplitude)
-        command(hold.then(approach.transition).then(strike_plan(
-            planning, constants, first.time - tau, first.time + tau, first.time)))
+        command(approach.paddle_plan(planning, plant.t + plant.dt))
     else:
         # Until the approach, the paddle is told to hold still (never uncommanded).
         command(PaddlePlan(np.array([0.0, 10.0]), np.full(2, z_hold), np.zeros(2), np.zeros(2)))
@@ -284,11 +278,7 @@ def run(planning: ModelParams, plant_params: ModelParams, tables: TableSet,
             approach = plan_approach(planning, cycle.active_amplitude, peak,
                                      np.array([peak.phi, 0.0, float(m.z_p[i]), 0.0]))
             first = cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
-            hold = PaddlePlan(np.array([plant.t + plant.dt, approach.transition.start]),
-                              np.full(2, approach.transition.z[0]), np.zeros(2), np.zeros(2))
-            constants = juggling_constants(planning, first.amplitude)
-            command(hold.then(approach.transition).then(strike_plan(
-                planning, constants, first.time - tau, first.time + tau, first.time)))
+            command(approach.paddle_plan(planning, plant.t + plant.dt))
             break
     t_end = first.time + config.duration_s
     pending_pushes = sorted(config.pushes, key=lambda p: p.t)

@@ -29,7 +29,7 @@ from sbj_model import ModelParams, juggling_constants, load_params, scaled, stri
 from sbj_model.trajectory import PaddleTrajectory
 from sbj_planner import tables as table_files
 from sbj_planner.alignment import plan_approach
-from sbj_planner.cycle import JugglingCycle, PaddlePlan, strike_plan
+from sbj_planner.cycle import JugglingCycle, PaddlePlan
 from sbj_planner.cycle import transition_plan as entry_plan
 from sbj_planner.deviation import Pending, SampleWindow, StateSample
 from sbj_planner.swing_up import (
@@ -376,12 +376,7 @@ def _juggle(plant: Plant, planning: ModelParams, tables: TableSet, handover: Han
                           nominal_of=tables.nominal, target_amplitude=amplitude)
     approach = plan_approach(planning, amplitude, handover.peak, handover.peak_state)
     impact = cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
-    tau = planning.tau
-    hold = PaddlePlan(np.array([plant.t, approach.transition.start]),
-                      np.full(2, approach.transition.z[0]), np.zeros(2), np.zeros(2))
-    constants = juggling_constants(planning, amplitude)
-    _command(plant, hold.then(approach.transition).then(strike_plan(
-        planning, constants, impact.time - tau, impact.time + tau, impact.time)))
+    _command(plant, approach.paddle_plan(planning, plant.t))
     u_strike = striking_acceleration(planning)
     first_time = impact.time
     delta_phi: list[float] = []
