@@ -111,7 +111,11 @@ def test_service_list_and_call(graph: Any, ros2: Ros2) -> None:
     assert '/sbj/talker/set_parameters [rcl_interfaces/srv/SetParameters]' in listing, listing
     result = ros2('service', 'call', '/sbj/talker/enable', 'std_srvs/srv/SetBool', '{data: true}')
     assert result.returncode == 0, result.stderr
-    assert result.stdout.splitlines() == [
+    lines = result.stdout.splitlines()
+    # Like stock, a fresh process that has not yet discovered the server says so first.
+    if lines and lines[0] == 'waiting for service to become available...':
+        lines = lines[1:]
+    assert lines == [
         'requester: making request: std_srvs.srv.SetBool_Request(data=True)', '',
         'response:', "std_srvs.srv.SetBool_Response(success=True, message='enabled')", '']
 
