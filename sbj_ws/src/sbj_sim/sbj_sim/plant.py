@@ -1214,8 +1214,24 @@ class Plant:
         servo_reasons: list[int] = [0] * n
         if self._servo_limiter is not None:
             pos, vel, acc, servo_reasons = self._servo(pos, vel, acc)
-        after_setpoints = clock()
+        self._timings['setpoints'] += clock() - started
+        states, tau, events = self._integrate(times, pos, vel, acc, torque)
+        after_ball = clock()
+        measurements = self._measure(k0, n, states)
+        pushes = tuple(self._pushes_applied)
+        self._pushes_applied.clear()
+        self._timings['sensors'] += clock() - after_ball
+        return SampleBlock(times, states, setpoints, tau, np.asarray(reasons, dtype=np.int64),
+                           np.asarray(servo_reasons, dtype=np.int64), measurements,
+                           tuple(events), pushes)
 
+    def _integrate(self, times: FloatArray, pos: Sequence[float] | FloatArray,
+                   vel: Sequence[float] | FloatArray, acc: Sequence[float] | FloatArray,
+                   torque: float) -> tuple[FloatArray, FloatArray, list[BallEvent]]:
+        """Integrate the pendulum (and step the ball) over the steps ending at times."""
+        clock = time.perf_counter
+        started = clock()
+        n = times.size
         states = np.empty((n, STATE_SIZE))
         tau = np.full(n, torque)
         if self.config.torque_noise_std > 0.0 and n:
@@ -1239,23 +1255,59 @@ class Plant:
         ball = self._ball
         if n and ball is not None and ball.phase is not Phase.DROPPED:
             events = self._step_ball(ball, times, states)
-        after_ball = clock()
 
         if n:
             self._x = states[-1, :2].copy()
             self._paddle = (float(states[-1, 2]), float(states[-1, 3]))
-        self._k = k0 + n
-        measurements = self._measure(k0, n, states)
-        pushes = tuple(self._pushes_applied)
-        self._pushes_applied.clear()
+        self._k += n
         timings = self._timings
-        timings['setpoints'] += after_setpoints - started
-        timings['integrator'] += after_integrator - after_setpoints
-        timings['ball'] += after_ball - after_integrator
-        timings['sensors'] += clock() - after_ball
-        return SampleBlock(times, states, setpoints, tau, np.asarray(reasons, dtype=np.int64),
-                           np.asarray(servo_reasons, dtype=np.int64), measurements,
-                           tuple(events), pushes)
+        timings['integrator'] += after_integrator - started
+        timings['ball'] += clock() - after_integrator
+        return states, tau, events
+
+    def advance_driven(self, acceleration: float, n: int = 1) -> None:
+        """Advance n physics steps with the paddle driven from outside at a constant acceleration.
+
+        For a world whose paddle another model moves (the drive emulator's axis): from the
+        paddle's state now it moves at `acceleration` [m/s^2] for n steps. The command
+        limiter, servo and sensor model are bypassed (nothing is commanded or measured, which
+        makes a step several times cheaper than `advance_steps`); pushes, the pivot torque and
+        the ball act as in `advance_steps`. The motion is not limited here: it must be one
+        the robot can make.
+
+        Raises:
+            PlantTimeError: n is negative.
+            ValueError: acceleration is not finite.
+
+        """
+        if n < 0:
+            raise PlantTimeError(f'cannot advance by {n} steps')
+        if not math.isfinite(acceleration):
+            raise ValueError(f'acceleration={acceleration} is not finite')
+        target = self._k + n
+        while True:
+            self._apply_due_pushes()
+            if self._k >= target:
+                break
+            torque = self._update_swing_up()
+            limit = target - self._k
+            if self._pushes_due:
+                limit = min(limit, self._pushes_due[0][0] - self._k)
+            if self._swing_up is not None:
+                su = self._swing_up
+                limit = min(limit, su.period_steps - (self._k - su.start_step) % su.period_steps)
+            z0, v0 = self._paddle
+            k = np.arange(1, limit + 1)
+            elapsed = k / self._rate
+            times = self._t0 + (self._k + k) / self._rate
+            self._integrate(times, z0 + (v0 + 0.5 * acceleration * elapsed) * elapsed,
+                            v0 + acceleration * elapsed, np.full(limit, acceleration), torque)
+        self._pushes_applied.clear()
+        driven = LimiterState(*self._paddle)
+        if is_recoverable(self.limits, driven):
+            # A later command starts from where the paddle was driven to.
+            self._limiter.reset(driven)
+            self._limiter_start = self._paddle
 
     def _step_ball(self, ball: BallSimulator, times: FloatArray, states: FloatArray
                    ) -> list[BallEvent]:

@@ -237,6 +237,31 @@ def test_scheduled_push_acts_after_the_boundary_is_recorded(params):
         scheduled.push(0.0, 0.1, at=0.1)
 
 
+def test_a_driven_paddle_swings_the_pendulum_as_a_commanded_one(params):
+    # Held still, driving and commanding are the same physics (one integrator).
+    commanded = Plant(params, initial_state=[10.0 * DEG, 0.0, 0.1, 0.0])
+    driven = Plant(params, initial_state=[10.0 * DEG, 0.0, 0.1, 0.0])
+    for plant in (commanded, driven):
+        plant.push(0.01, 0.0, at=0.15)
+    commanded.advance_steps(300)
+    driven.advance_driven(0.0, 300)
+    assert_array_equal(driven.state, commanded.state)
+    assert driven.t == commanded.t and driven.summary().pushes == 1
+    # Driven at constant acceleration, the paddle moves exactly so, and the swing responds.
+    accelerating = Plant(params, initial_state=[10.0 * DEG, 0.0, 0.1, 0.0])
+    accelerating.advance_driven(2.0, 200)
+    z, v = accelerating.state[2:]
+    assert z == pytest.approx(0.1 + 0.5 * 2.0 * 0.2**2, abs=1e-12)
+    assert v == pytest.approx(2.0 * 0.2, abs=1e-12)
+    held = Plant(params, initial_state=[10.0 * DEG, 0.0, 0.1, 0.0])
+    held.advance_steps(200)
+    assert abs(accelerating.state[1] - held.state[1]) > 1e-4  # the paddle's reaction
+    with pytest.raises(PlantTimeError, match='cannot advance'):
+        accelerating.advance_driven(0.0, -1)
+    with pytest.raises(ValueError, match='not finite'):
+        accelerating.advance_driven(math.nan)
+
+
 # ---- the paddle
 
 

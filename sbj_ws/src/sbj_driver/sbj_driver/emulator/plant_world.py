@@ -1,13 +1,13 @@
 """The sbj_sim plant as the emulator's world: the pendulum swings under the axis' actual motion.
 
-Each SYNC period the emulated axis reports where it got to; `PlantWorld.advance` commands the
-plant a `PaddleTrajectory` through those states (cubic Hermite of (z, z'), which reproduces the
-axis' constant-acceleration periods exactly, so the plant's own limiter follows it without a
-clamp) and advances the plant over the periods. The plant integrates the pendulum with that
-paddle motion and, with a ball launched, the ball on the moving paddle.
+Each SYNC period the emulated axis reports where it got to, having moved at constant
+acceleration over the period (a `sbj_model.limits` step); `PlantWorld.advance` drives the
+plant's paddle with that acceleration (`Plant.advance_driven`: the plant's command limiter,
+servo and sensors are bypassed, the motion is the axis') and the plant integrates the
+pendulum, and with a ball launched the ball on the moving paddle, over the period.
 
-Cost: about 0.2 ms of Python a 1 ms period (one plant chunk of one step), which is why the
-emulator runs in the CAN cycle's process only, never in the ROS process (docs/driver.md).
+Cost: about 20 us of Python a 1 ms period (180 us through `advance_steps`, measured), in the
+CAN cycle's process only, never in the ROS process (docs/driver.md).
 """
 
 from __future__ import annotations
@@ -15,18 +15,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 import math
 
-import numpy as np
 from sbj_model import ModelParams
-from sbj_model.trajectory import PaddleTrajectory
 from sbj_sim.plant import Plant, PlantConfig, SensorConfig
 
 from sbj_driver.emulator.world import BallSnapshot
 
 __all__ = ['PlantWorld']
-
-_EXTEND = 1e-3
-"""The last knot is extended by this fraction of a period, extrapolated: the plant's step
-times are computed as t0 + k / rate and may exceed the knot's sum by an ulp."""
 
 
 class PlantWorld:
@@ -65,9 +59,13 @@ class PlantWorld:
         """Return the plant time [s]."""
         return self.plant.t
 
-    def pendulum_angle(self) -> float:
-        """Return the pendulum angle now [rad]."""
-        return float(self.plant.state[0])
+    def pendulum_angle(self, after_s: float = 0.0) -> float:
+        """Return the pendulum angle after_s [s] after now (within a period) [rad].
+
+        At its rate: over a period the curvature's part is 3e-6 rad, below a count.
+        """
+        state = self.plant.state
+        return float(state[0] + state[1] * after_s) if after_s else float(state[0])
 
     def advance(self, motion: Sequence[tuple[float, float]]) -> None:
         """Advance one period per entry of the axis' (z, z') at the end of that period.
@@ -79,19 +77,10 @@ class PlantWorld:
             self._advance_one(state)
 
     def _advance_one(self, state: tuple[float, float]) -> None:
-        period = self.period_s
-        z0, v0 = self._paddle
-        z1, v1 = state
-        a = (v1 - v0) / period  # constant over the period
-        h = (1.0 + _EXTEND) * period
-        plant = self.plant
-        # The knot at h > period is the same quadratic extrapolated: sampled at the period's end
-        # the cubic Hermite gives (z1, v1) exactly.
-        plant.command(PaddleTrajectory(plant.t, np.array([0.0, h]),
-                                       np.array([z0, z0 + (v0 + 0.5 * a * h) * h]),
-                                       np.array([v0, v0 + a * h])))
-        plant.advance_steps(self._substeps)
-        self._paddle = (z1, v1)
+        # The axis moved at constant acceleration over the period: drive the plant so.
+        a = (state[1] - self._paddle[1]) / self.period_s
+        self.plant.advance_driven(a, self._substeps)
+        self._paddle = state
 
     def launch_ball(self, first_impact_time: float, side: int, amplitude_rad: float,
                     flight_time_s: float | None = None) -> None:
