@@ -69,6 +69,7 @@ def test_quick_stop_brakes_on_the_ramp_then_disables(drive: DriveEmulator) -> No
     for k in range(100):  # accelerate toward 0.15 m
         drive.node.set_data(0x607A, 0, drive.units.counts_of(0.1 + 0.4e-3 * k)
                             .to_bytes(4, 'little', signed=True))
+        drive.latch()
         drive.move()
     speed = drive.axis.v
     assert speed > 0.3
@@ -115,7 +116,6 @@ def test_the_plant_world_reproduces_the_axis_motion_and_swings_the_pendulum() ->
         world.advance([(z, v)])
         state = world.plant.state
         assert state[2] == pytest.approx(z, abs=1e-9) and state[3] == pytest.approx(v, abs=1e-9)
-    assert world.plant.summary().clamps['clamped'] == 0  # the plant's limiter passed it as is
     assert world.t == pytest.approx(50.4)
     assert world.pendulum_angle() < amplitude - math.radians(1.0)  # it swings down
 

@@ -48,8 +48,8 @@ _ABORT_VALUE_RANGE = 0x06090030
 ERROR_OVER_CURRENT = 0x2310
 ERROR_FOLLOWING = 0x8611
 ERROR_SYNC_LOST = 0x8700
-MAX_EXTRAPOLATED = 10
-"""Periods a missing target is bridged by extrapolation before the demand holds."""
+_HISTORY = 30
+"""Periods of (time, demand, position, velocity) logged with a following-error fault."""
 
 
 class FaultKind(enum.Enum):
@@ -157,8 +157,12 @@ class EmulatedNode:
         for pdo_map in pending:
             self._apply(pdo_map)
 
-    def send_tpdos(self) -> None:
-        """Fill the synchronous TPDOs from the dictionary and send the ones due at this SYNC."""
+    def send_tpdos(self, transmit: bool = True) -> None:
+        """Fill the synchronous TPDOs from the dictionary and send the ones due at this SYNC.
+
+        transmit: False counts the SYNC without sending (an answer the emulator is too late
+        for).
+        """
         if not self.operational or self.silent:
             return
         node = self.node
@@ -169,6 +173,8 @@ class EmulatedNode:
                 self._sync_counts[key] = count
                 continue
             self._sync_counts[key] = 0
+            if not transmit:
+                continue
             for var in pdo_map.map:
                 if var.length:
                     var.set_data(node.get_data(var.index, var.subindex))
@@ -201,13 +207,17 @@ class EncoderEmulator(EmulatedNode):
 
 @dataclasses.dataclass(frozen=True)
 class TargetRecord:
-    """What the drive did at one SYNC: wall time [s], latched target [counts], state, axis."""
+    """What the drive did at one SYNC: wall time [s], latched target [counts], state, axis.
+
+    demand_m is the CSP demand the interpolation to the target starts from [m].
+    """
 
     t: float
     target_counts: int
     state: str
     z: float
     v: float
+    demand_m: float
 
 
 class DriveEmulator(EmulatedNode):
@@ -220,26 +230,31 @@ class DriveEmulator(EmulatedNode):
         units: position and angle scaling (the driver's configuration).
         axis: the motor.
         sync_timeout_cycles: SYNC periods without a SYNC (while enabled) that fault the drive.
+        bridging_cycles: periods without a SYNC the CSP demand goes on at its last velocity
+            before it holds (the driver's `csp_bridging_cycles`).
         record_targets: how many SYNCs of `TargetRecord` to keep (0: none).
 
     """
 
     def __init__(self, network: canopen.Network, node_id: int, eds: str, units: Units,
                  axis: EmulatedAxis, *, sync_timeout_cycles: int = 10,
-                 record_targets: int = 0) -> None:
+                 bridging_cycles: int = 10, record_targets: int = 0) -> None:
         super().__init__(network, node_id, eds)
         self.units = units
         self.axis = axis
         self.sync_timeout_cycles = sync_timeout_cycles
+        self.bridging_cycles = bridging_cycles
         self.state = DriveState.NOT_READY_TO_SWITCH_ON
         self.mode = 0
         self.error_code = 0
         self.aux_angle_rad = 0.0
+        self.latch_delay_s = 0.0
+        """How long after the axis' last period end the SYNC latched its position [s]."""
         self._controlword = 0
         self._target = units.counts_of(axis.z)
         self._demand_m = axis.z
-        self._demand_velocity = 0.0
-        self._extrapolated = 0
+        self._clock = 0.0
+        self._segment = (0.0, axis.z, axis.z)
         self._over_window = 0
         self._following = False
         self._jammed = False
@@ -250,6 +265,9 @@ class DriveEmulator(EmulatedNode):
         self._record = record_targets > 0
         self.injected: list[str] = []
         self._values: dict[tuple[int, int], int] = {}
+        self._history: collections.deque[tuple[float, float, float, float]] = \
+            collections.deque(maxlen=_HISTORY)
+        self._latches: collections.deque[tuple[float, float]] = collections.deque(maxlen=_HISTORY)
 
     # ---- the state machine
 
@@ -321,8 +339,8 @@ class DriveEmulator(EmulatedNode):
             elif enable and self._quick_stop_option() >= 5:
                 new = DriveState.OPERATION_ENABLED
         if new is DriveState.OPERATION_ENABLED and state is not new:
-            self._demand_m = self.units.paddle_of(self._target)
-            self._demand_velocity = 0.0
+            self._demand_m = target = self.units.paddle_of(self._target)
+            self._segment = (self._clock, target, target)
             self.axis.reset_reference()
             self._over_window = 0
         self.state = new
@@ -378,8 +396,13 @@ class DriveEmulator(EmulatedNode):
 
     # ---- SYNC
 
-    def on_sync(self, step: int) -> bool:
-        """Take the SYNC of world step `step`; return False if the drive did not see it."""
+    def on_sync(self, step: int, now: float | None = None, answer: bool = True) -> bool:
+        """Take the SYNC of world step `step`; return False if the drive did not see it.
+
+        now: the start of the SYNC's period on the drive's clock [s] (the interpolation starts
+        there); None: the end of the last period moved.
+        answer: send the synchronous TPDOs (False: the emulator is too late for them).
+        """
         if not self.operational:
             return False
         if self.lost_sync:
@@ -389,37 +412,56 @@ class DriveEmulator(EmulatedNode):
                 self.fault(ERROR_SYNC_LOST)
             return False
         self._last_sync_step = step
-        self.send_tpdos()
+        self.send_tpdos(answer)
         self.apply_pending()
+        self.latch(now)
         return True
+
+    def latch(self, now: float | None = None) -> None:
+        """Latch the target at a SYNC: interpolate to it over one period from `now` [s].
+
+        CSP with linear interpolation on the drive's clock: from the demand at `now` (so the
+        demand never jumps) to the target, reached one period later; past that (periods
+        without a SYNC), the demand goes on at the segment's velocity for up to
+        `bridging_cycles` periods, then holds, as CSP drives bridge a late target; always
+        within the software position limits.
+        """
+        t = self._clock if now is None else now
+        self._segment = (t, self.demand_at(t), self.units.paddle_of(self._clamped_target()))
+        self._latches.append((t, self._segment[2]))
+
+    def demand_at(self, t: float) -> float:
+        """Return the CSP demand at wall time t [s] [m]."""
+        t0, start, end = self._segment
+        u = (t - t0) / self.axis.dt
+        if u <= 1.0:
+            return start + (end - start) * max(u, 0.0)
+        demand = end + (end - start) * min(u - 1.0, self.bridging_cycles)
+        low = self._od_value(0x607D, -(2**31), 1)
+        high = self._od_value(0x607D, 2**31 - 1, 2)
+        if low < high:
+            units = self.units
+            demand = min(max(demand, units.paddle_of(low)), units.paddle_of(high))
+        return demand
 
     def record(self, t: float) -> None:
         """Keep what the drive latched at this SYNC (for tests and the limiter check)."""
         if self._record:
             self.records.append(TargetRecord(t, self._target, self.state.value, self.axis.z,
-                                             self.axis.v))
+                                             self.axis.v, self._segment[1]))
 
-    def move(self, fresh: bool = True) -> tuple[float, float]:
+    def move(self, t_end: float | None = None) -> tuple[float, float]:
         """Advance the axis one period in the current state; return its (z, z') at the end.
 
-        fresh: a target was latched at this period's SYNC. Without one (a SYNC missed) the
-        demand goes on at its last velocity for up to `MAX_EXTRAPOLATED` periods, then holds,
-        as CSP drives bridge a late target.
+        t_end: wall time at the period's end [s] (the world's grid); None: one period after
+        the last. The CSP demand there is the interpolation of `latch`.
         """
         axis = self.axis
+        self._clock = t = self._clock + axis.dt if t_end is None else t_end
         state = self.state
         if state is DriveState.OPERATION_ENABLED and self.mode == MODE_CSP:
-            if fresh:
-                demand = self.units.paddle_of(self._clamped_target())
-                self._demand_velocity = (demand - self._demand_m) / axis.dt
-                self._extrapolated = 0
-            elif self._extrapolated < MAX_EXTRAPOLATED:
-                demand = self._demand_m + self._demand_velocity * axis.dt
-                self._extrapolated += 1
-            else:
-                demand = self._demand_m
-                self._demand_velocity = 0.0
-            self._demand_m = demand
+            self._demand_m = demand = self.demand_at(t)
+            self._history.append((t, demand, axis.z, axis.v))
             if self._jammed:
                 axis.brake(axis.limits.a_max)
             else:
@@ -451,9 +493,24 @@ class DriveEmulator(EmulatedNode):
             timeout_ms = self._od_value(0x6066, 0)
             if self._over_window * self.axis.dt * 1000.0 > timeout_ms:
                 self._following = True
+                if not self._jammed:
+                    self._log_following_error()
                 self.fault(ERROR_FOLLOWING)
         else:
             self._over_window = 0
+
+    def _log_following_error(self) -> None:
+        rows = list(self._history)
+        t_last = rows[-1][0] if rows else 0.0
+        logger.warning(
+            'emulator: following error beyond the window (0x6065 %d counts for 0x6066 %d ms); '
+            'the last periods as (t - now [ms], demand, position [mm], velocity [m/s]): %s',
+            self._od_value(0x6065, 0), self._od_value(0x6066, 0),
+            ' '.join(f'({(t - t_last) * 1e3:.2f}, {d * 1e3:.3f}, {z * 1e3:.3f}, {v:.3f})'
+                     for t, d, z, v in rows))
+        logger.warning('emulator: the targets latched as (t - now [ms], target [mm]): %s',
+                       ' '.join(f'({(t - t_last) * 1e3:.2f}, {target * 1e3:.3f})'
+                                for t, target in self._latches))
 
     # ---- dictionary hooks
 
@@ -466,7 +523,7 @@ class DriveEmulator(EmulatedNode):
                 word |= STATUS_FOLLOWING_ERROR
             return word
         if index == 0x6064:
-            return self.units.counts_of(self.axis.z)
+            return self.units.counts_of(self.axis.z + self.axis.v * self.latch_delay_s)
         if index == 0x606C:
             return round(self.axis.v * self.units.paddle.counts_per_meter)
         if index == 0x6062:

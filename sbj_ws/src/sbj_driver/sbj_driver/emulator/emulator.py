@@ -2,11 +2,12 @@
 
 On every SYNC the `Emulator` (in its network's notifier thread):
 
-1. catches the world up if SYNCs were missed (the world runs on the SYNC grid of the wall
-   clock: the pendulum swings on while the master is late);
+1. places the SYNC on the master's period grid (`SyncGrid`: the drive's clock) and catches the
+   world up if periods were skipped (the pendulum swings on while the master is late);
 2. lets the encoder and the drive answer with their synchronous TPDOs, the state at this SYNC;
 3. lets the drive apply the RPDO received before the SYNC (controlword, target position);
-4. moves the axis one period toward the new target and advances the world with that motion.
+4. moves the axis one period along the drive's CSP demand (interpolated from the SYNC's
+   arrival: a late SYNC bends the demand, it never jumps) and advances the world with it.
 
 Step 4 comes after the answers, so the world's cost (the plant: about 0.2 ms) does not delay
 the SYNC-to-TPDO round trip. Tests run it on python-can's virtual bus in the driver's process;
@@ -36,6 +37,7 @@ from sbj_driver.emulator.devices import (
     FaultKind,
     TargetRecord,
 )
+from sbj_driver.emulator.sync_grid import SyncGrid
 from sbj_driver.emulator.world import BallSnapshot, EmulatedAxis, World
 from sbj_driver.units import Units
 
@@ -73,7 +75,7 @@ class EmulatorConfig:
     record_targets: int = 0
     max_catch_up_s: float = 2.0
     paddle_start_m: float = 0.10
-    motor_acceleration_factor: float = 1.5
+    motor_acceleration_factor: float = 5.0
     motor_velocity_factor: float = 1.2
 
     def motor_limits(self, limits: PaddleLimits) -> PaddleLimits:
@@ -110,6 +112,7 @@ class Emulator:
         self.drive = DriveEmulator(self.network, driver_config.drive_node_id,
                                    str(driver_config.drive_eds), units, self.axis,
                                    sync_timeout_cycles=config.sync_timeout_cycles,
+                                   bridging_cycles=driver_config.csp_bridging_cycles,
                                    record_targets=config.record_targets)
         self.encoder: EncoderEmulator | None = None
         if driver_config.encoder_source is EncoderSource.CANOPEN_ENCODER:
@@ -118,10 +121,12 @@ class Emulator:
         self.network.subscribe(0, self._on_nmt)
         self.network.subscribe(0x80, self._on_sync)
         self._lock = threading.Lock()
-        self._anchor: float | None = None
+        self._grid = SyncGrid(self.period_s)
         self._step = 0
         self._max_catch_up = max(1, round(config.max_catch_up_s / self.period_s))
         self.sync_count = 0
+        self.late_answers_dropped = 0
+        self._answer_window_s = driver_config.answer_fraction * self.period_s
         self.errors = 0
         self.last_error = ''
         self.world_offset_s = math.nan  # wall clock minus world time, set at the first SYNC
@@ -196,6 +201,7 @@ class Emulator:
                 'world_t': self.world.t,
                 'angle_rad': self.world.pendulum_angle(),
                 'syncs': self.sync_count,
+                'late_answers_dropped': self.late_answers_dropped,
                 'errors': self.errors,
                 'last_error': self.last_error,
                 'injected': list(self.drive.injected),
@@ -246,40 +252,49 @@ class Emulator:
         logger.exception('emulator: %s handling failed', what)
 
     def _sync(self, now: float) -> None:
-        period = self.period_s
+        grid = self._grid
         with self._lock:
             self.sync_count += 1
-            if self._anchor is None:
-                self._anchor = now - self._step * period
-                self.world_offset_s = now - self.world.t
-            due = round((now - self._anchor) / period)
-            behind = due - self._step
+            if not grid.started:
+                grid.restart(now, self._step)
+                slot = self._step
+            else:
+                slot = grid.place(now)
+            behind = slot - self._step
             if behind > self._max_catch_up:
                 # A long pause (no SYNC): the world waited; restart the grid here.
-                self._anchor = now - self._step * period
-                self.world_offset_s = now - self.world.t
-                behind = 0
+                grid.restart(now, self._step)
+                slot, behind = self._step, 0
+            self.world_offset_s = grid.time_of(self._step) - self.world.t
             drive = self.drive
             if behind > 0:
-                self.world.advance([drive.move(fresh=False) for _ in range(behind)])
+                self.world.advance([drive.move(grid.time_of(self._step + 1 + i))
+                                    for i in range(behind)])
                 self._step += behind
-            angle = self.world.pendulum_angle()
+            # The devices latch their positions when the SYNC arrives, which is up to a period
+            # after the start of its slot (the world's time now).
+            latch_s = min(max(now - grid.time_of(slot), 0.0), self.period_s)
+            # A real drive answers within microseconds. An emulator that gets here after the
+            # master has given up waiting (GIL, scheduling) stays silent for this SYNC: an
+            # answer sent now would arrive in the next cycle and be taken for its own.
+            answer = time.time() - now < self._answer_window_s
+            if not answer:
+                self.late_answers_dropped += 1
+            angle = self.world.pendulum_angle(latch_s)
+            drive.latch_delay_s = latch_s
             drive.aux_angle_rad = angle
             encoder = self.encoder
             if encoder is not None:
                 encoder.angle_rad = angle
-                encoder.send_tpdos()
+                encoder.send_tpdos(answer)
                 encoder.apply_pending()
-            if drive.on_sync(self._step):
+            if drive.on_sync(self._step, grid.time_of(slot), answer):
                 drive.record(now)
-            step_world = self._step <= due
-        if not step_world:
-            return
         # The answers are on the bus: let the driver's threads take the GIL before the world's
         # step (0.2 ms with the plant), which the real drive would not make them wait for.
         time.sleep(_YIELD_S)
         with self._lock:
-            self.world.advance([drive.move()])
+            self.world.advance([drive.move(grid.time_of(self._step + 1))])
             self._step += 1
             due_ball = self._ball_due
             if due_ball is not None and now >= due_ball[0]:

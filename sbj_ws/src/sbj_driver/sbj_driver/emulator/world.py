@@ -10,7 +10,10 @@ motor's stroke, velocity and acceleration limits (a `sbj_model.limits` limiter, 
 hands the world is one the plant can follow exactly). The motor needs headroom above the
 limits of the demand: a demand at the acceleration limit (the limiter's bang-bang, the
 planner's strikes) leaves a motor with the same limit no way to recover any lag, and it falls
-behind by millimetres; 1.5 times the demand's acceleration recovers it within a few periods.
+behind by millimetres. The emulator's default is 5 times the demand's 20 m/s^2, a linear
+motor's usual peak force over a light slider: a master stall beyond the drive's bridging makes
+the demand stop dead, and the motor then overshoots by v^2 / (2 a): 4 mm at 0.9 m/s, where
+1.5 times (30 m/s^2) overshot by 13 mm, out of the 10 mm following-error window.
 """
 
 from __future__ import annotations
@@ -50,8 +53,8 @@ class World(Protocol):
     def t(self) -> float:
         """Return the world time [s]."""
 
-    def pendulum_angle(self) -> float:
-        """Return the pendulum angle now [rad]."""
+    def pendulum_angle(self, after_s: float = 0.0) -> float:
+        """Return the pendulum angle after_s [s] after now (within a period) [rad]."""
 
     def advance(self, motion: Sequence[tuple[float, float]]) -> None:
         """Advance one period per entry; entry i is the paddle (z [m], z' [m/s]) at its end."""
@@ -74,7 +77,7 @@ class ClampedWorld:
         """Return the world time [s]."""
         return self._t
 
-    def pendulum_angle(self) -> float:
+    def pendulum_angle(self, after_s: float = 0.0) -> float:
         """Return the clamped angle [rad]."""
         return self.angle_rad
 
