@@ -11,8 +11,9 @@ from graph_harness import Graph, Observer, build_tables, observed_graph, start_p
 import numpy as np
 import pytest
 
-# In this environment the emulated drive trips on its following error after about 15 s (see
-# docs/driver.md): the run is opt-in until that is understood.
+# Opt-in: on this shared virtual machine the cycle process stalls now and then for 10-75 ms
+# with every thread idle (docs/benchmarks.md); beyond the drive's bridging its demand stops
+# dead and the emulated drive may trip. It passed 5 of 6 runs on 2026-12-14 (docs/driver.md).
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.skipif(
     os.environ.get('SBJ_DRIVER_LOOP') != '1',
     reason='set SBJ_DRIVER_LOOP=1 to run the 30 s driver loop')]
@@ -30,7 +31,7 @@ def driver_graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Gra
 
 
 def test_juggles_30_s_with_the_emulated_drive(driver_graph: tuple[Graph, Observer]) -> None:
-    _, observer = driver_graph
+    graph, observer = driver_graph
     start = time.monotonic()
     observer.wait_for(lambda: time.monotonic() - start > 30.0, 40.0, '30 s of juggling')
     with observer.lock:
@@ -41,7 +42,10 @@ def test_juggles_30_s_with_the_emulated_drive(driver_graph: tuple[Graph, Observe
     dphid = np.degrees([m.delta_phi_dot for m in deviations])
     print(f'driver loop 30 s: delta_phi {dphi.mean():+.3f} +- {dphi.std():.3f} deg, '
           f'delta_phi_dot {dphid.mean():+.2f} +- {dphid.std():.2f} deg/s')
+    series = ' '.join(f'({a:+.3f}, {b:+.2f})' for a, b in zip(dphi, dphid, strict=True))
+    context = f'deviations [deg, deg/s]: {series}\n--- driver:\n{graph.log("driver")[-3000:]}' \
+        f'\n--- commander:\n{graph.log("commander")[-3000:]}'
     # Within 1.5 times the sim_node run's bounds (0.1 deg, 1 deg/s).
-    assert dphi.std() <= 0.15
-    assert dphid.std() <= 1.5
-    assert DROPPED not in phases
+    assert dphi.std() <= 0.15, context
+    assert dphid.std() <= 1.5, context
+    assert DROPPED not in phases, context

@@ -120,6 +120,9 @@ class DriverConfig:
             quick-stops and faults.
         csp_lead_cycles: how many cycles after its SYNC a target position is reached (the
             drive's CSP delay; 1 for linear interpolation over one cycle).
+        csp_bridging_cycles: how many periods without a SYNC the drive continues its demand at
+            its last velocity before it holds it (its "missing setpoint" behaviour; 0: holds at
+            once). After skipped SYNCs the limiter continues from the demand so bridged.
         velocity_window: samples of the pendulum velocity fit (sbj_model VelocityEstimator).
         paddle_velocity_window: samples of the paddle velocity fit.
         answer_fraction: part of the period the cycle waits for the TPDOs of its SYNC.
@@ -145,6 +148,7 @@ class DriverConfig:
     eds_encoder: str = ''
     watchdog_silent_cycles: int = 20
     csp_lead_cycles: int = 1
+    csp_bridging_cycles: int = 10
     velocity_window: int = 40
     paddle_velocity_window: int = 10
     answer_fraction: float = 0.8
@@ -173,6 +177,7 @@ class DriverConfig:
         _check_int('drive_aux_object', self.drive_aux_object, 0x2000, 0x5FFF)
         _check_int('watchdog_silent_cycles', self.watchdog_silent_cycles, 1, 1000)
         _check_int('csp_lead_cycles', self.csp_lead_cycles, 0, 10)
+        _check_int('csp_bridging_cycles', self.csp_bridging_cycles, 0, 1000)
         _check_int('velocity_window', self.velocity_window, 3, 1000)
         _check_int('paddle_velocity_window', self.paddle_velocity_window, 3, 1000)
         for name, low, high in (('answer_fraction', 0.1, 0.95), ('late_fraction', 0.01, 0.9),

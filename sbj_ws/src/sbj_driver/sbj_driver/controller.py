@@ -70,6 +70,8 @@ logger = logging.getLogger(__name__)
 
 _DRIVE = 1
 _ANGLE = 2
+_TIMESTAMP_PLAUSIBLE_S = 1.0
+"""A bus time stamp this close to the wall clock is on the wall clock's time base [s]."""
 _REST_SPEED_MPS = 2e-3
 """Measured paddle speed [m/s] below which the axis counts as at rest."""
 _REST_CYCLES = 10
@@ -155,6 +157,9 @@ class _Counters:
     callback_errors: int = 0
     cycle_errors: int = 0
     estimator_resets: int = 0
+    skipped_syncs: int = 0
+    stale_answers: int = 0
+    stalls_beyond_bridging: int = 0
 
 
 def _from_now(trajectory: PaddleTrajectory, now: float) -> PaddleTrajectory:
@@ -220,6 +225,7 @@ class DriveController:
         self.answered = threading.Event()
         self.answer_time = math.nan
         self._got = 0
+        self._sync_wall = -math.inf
         self._expected = _DRIVE | _ANGLE
         self._statusword = 0
         self._actual_counts: int | None = None
@@ -356,8 +362,24 @@ class DriveController:
 
     # ---- callbacks from the notifier thread (guarded: canopen drops raising callbacks)
 
+    def _stale(self, pdo_map: Any) -> bool:
+        # A TPDO sent before this cycle's SYNC answers an earlier one that came too late for
+        # its cycle: taken for this SYNC it would be stamped a period or more off, which
+        # spoils the velocity fits. Bus time stamps are wall clock on socketcan and the
+        # virtual bus; an interface with another time base (far from it) is not checked.
+        stamp = pdo_map.timestamp
+        sync_wall = self._sync_wall
+        if stamp is None or not abs(stamp - sync_wall) < _TIMESTAMP_PLAUSIBLE_S:
+            return False
+        if stamp < sync_wall:
+            self._counters.stale_answers += 1
+            return True
+        return False
+
     def _on_drive_tpdo(self, pdo_map: Any) -> None:
         try:
+            if self._stale(pdo_map):
+                return
             self._statusword = self._sw_var.raw
             self._actual_counts = self._pos_var.raw
             self._mark(_DRIVE)
@@ -366,6 +388,8 @@ class DriveController:
 
     def _on_angle_tpdo(self, pdo_map: Any) -> None:
         try:
+            if self._stale(pdo_map):
+                return
             self._angle_counts = self._angle_var.raw
             self._mark(_ANGLE)
         except Exception as err:
@@ -407,6 +431,7 @@ class DriveController:
         """Clear the answer flags and send the prepared RPDO (cycle thread, before SYNC)."""
         self._got = 0
         self.answered.clear()
+        self._sync_wall = time.time()
         if self._pdo_active:
             self._rpdo.transmit()
 
@@ -431,13 +456,46 @@ class DriveController:
             self._fault(f'internal error in the cycle step: {err!r}')
 
     def prepare(self, reference_s: float, dt_s: float) -> None:
-        """Prepare the target anew for reference_s, dt_s after the last (skipped SYNCs)."""
+        """Prepare the target anew for reference_s, dt_s after the last (skipped SYNCs).
+
+        The drive saw no target for the skipped periods: it bridged them (`csp_bridging_cycles`
+        at its last velocity, then holding), and it interpolates the next target over one
+        period from there. So the limiter continues from that bridged demand with one period's
+        step: the targets the drive receives stay a sequence within the limits, whatever the
+        stall, and the trajectory is rejoined within them.
+        """
         try:
-            self._prepare_target(reference_s, dt_s)
+            period = self.config.period_s
+            self._bridge(max(round(dt_s / period), 0), period)
+            self._prepare_target(reference_s, period)
         except Exception as err:  # the cycle must keep sending SYNC
             self._counters.cycle_errors += 1
             logger.exception('sbj_driver: preparing the target failed')
             self._fault(f'internal error preparing the target: {err!r}')
+
+    def _bridge(self, skipped: int, period: float) -> None:
+        # The limiter is one period past the drive's last target (the one prepared for the
+        # first skipped SYNC was never sent); the drive has bridged `skipped` periods since.
+        counters = self._counters
+        with self._lock:
+            limiter = self._limiter
+            if (skipped <= 0 or limiter is None
+                    or self._state not in (DriverState.ENABLED, DriverState.STOPPING)):
+                return
+            counters.skipped_syncs += skipped
+            bridging = self.config.csp_bridging_cycles
+            last = limiter.state
+            limits = limiter.limits
+            position = last.position + last.velocity * period * (min(skipped, bridging) - 1)
+            velocity = last.velocity
+            if skipped > bridging:
+                counters.stalls_beyond_bridging += 1
+                velocity = 0.0
+            position = min(max(position, limits.z_min), limits.z_max)
+            try:
+                limiter.reset(LimiterState(position, velocity))
+            except UnrecoverableStateError:
+                limiter.reset(LimiterState(position, 0.0))  # the drive's limit stop holds it
 
     def _measure(self, stamp_s: float) -> None:
         got = self._got

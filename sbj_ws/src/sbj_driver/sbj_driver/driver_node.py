@@ -145,6 +145,9 @@ class DriverNode(Node):
         declare(self, 'csp_lead_cycles', d.csp_lead_cycles, 'Cycles after its SYNC at which '
                 'the drive reaches a target position (its CSP delay).', low=0, high=10,
                 read_only=True)
+        declare(self, 'csp_bridging_cycles', d.csp_bridging_cycles, 'Periods without a SYNC '
+                'the drive continues its demand at its last velocity before holding it.',
+                low=0, high=1000, read_only=True)
         declare(self, 'velocity_window', d.velocity_window, 'Samples of the pendulum velocity '
                 'fit (as the simulator).', low=3, high=1000, read_only=True)
         declare(self, 'paddle_velocity_window', d.paddle_velocity_window, 'Samples of the '
@@ -170,7 +173,8 @@ class DriverNode(Node):
             'drive_node_id', 'encoder_node_id', 'encoder_source', 'encoder_counts_per_rev',
             'encoder_zero_offset_counts', 'paddle_counts_per_meter',
             'paddle_zero_offset_counts', 'drive_aux_object', 'eds_drive', 'eds_encoder',
-            'watchdog_silent_cycles', 'csp_lead_cycles', 'velocity_window',
+            'watchdog_silent_cycles', 'csp_lead_cycles', 'csp_bridging_cycles',
+            'velocity_window',
             'paddle_velocity_window', 'emulator_start_amplitude_deg', 'emulator_world',
             'emulator_params_file', 'emulator_servo_lag_s')}
         self._model_params_file = p['model_params_file']
@@ -190,7 +194,9 @@ class DriverNode(Node):
                 drive_aux_object=p['drive_aux_object'], eds_drive=p['eds_drive'],
                 eds_encoder=p['eds_encoder'],
                 watchdog_silent_cycles=p['watchdog_silent_cycles'],
-                csp_lead_cycles=p['csp_lead_cycles'], velocity_window=p['velocity_window'],
+                csp_lead_cycles=p['csp_lead_cycles'],
+                csp_bridging_cycles=p['csp_bridging_cycles'],
+                velocity_window=p['velocity_window'],
                 paddle_velocity_window=p['paddle_velocity_window'])
             emulation = None
             if p['emulate']:
@@ -345,6 +351,9 @@ def diagnostic_status(status: DriverStatus, hardware_id: str = '',
         'limiter': json.dumps(limiter, sort_keys=True),
         'watchdog: cycles without trajectory': str(counters['no_trajectory_cycles']),
         'watchdog: trajectory expirations': str(counters['trajectory_expirations']),
+        'stalls: SYNCs skipped, bridged by the drive': str(counters['skipped_syncs']),
+        'stalls: longer than the drive bridges': str(counters['stalls_beyond_bridging']),
+        'stale answers (TPDOs after their cycle)': str(counters['stale_answers']),
         'watchdog: drive silent faults': str(counters['drive_silent_faults']),
         'watchdog: encoder silent faults': str(counters['encoder_silent_faults']),
         'drive faults': str(counters['drive_faults']),

@@ -234,3 +234,45 @@ def test_a_late_trajectory_is_obeyed_from_now_on(rig: Any) -> None:
     assert rig.controller.counters()['late_trajectories'] == 1
     rig.wait(lambda: time.time() > late.end_time_s + 0.02, 2.0, 'the end of the trajectory')
     assert rig.emulator.axis.z == pytest.approx(0.12, abs=2e-6)
+
+
+@pytest.mark.parametrize(('stall_s', 'depth', 'frequency_hz'), [
+    (0.005, 0.045, 3.0),  # bridged at 0.85 m/s
+    (0.025, 0.03, 1.5),  # beyond the bridging: the drive holds, at 0.28 m/s
+])
+def test_a_stalled_cycle_resumes_from_the_demand_the_drive_bridged(
+        rig: Any, cosine: Any, stall_s: float, depth: float, frequency_hz: float) -> None:
+    # The cycle thread stops for stall_s once, near the trajectory's peak speed. The drive
+    # bridges the missing targets (10 periods at its last velocity, then it holds); the
+    # targets after the stall must go on from that demand, not from where the trajectory went
+    # meanwhile, which makes the drive jump by the stall's motion in one period (and at speed
+    # trip its following error window).
+    start = time.time() + 0.03
+    trajectory = cosine(start, 0.6, depth=depth, frequency_hz=frequency_hz)
+    controller = rig.controller
+    after_sync = controller.after_sync
+    stalled: list[float] = []
+
+    def stalling(stamp_s: float, reference_s: float, dt_s: float) -> None:
+        after_sync(stamp_s, reference_s, dt_s)
+        if not stalled and stamp_s > start + 0.25 / frequency_hz:
+            stalled.append(stamp_s)
+            time.sleep(stall_s)
+
+    controller.after_sync = stalling  # type: ignore[method-assign]
+    assert controller.accept_trajectory(trajectory) is None
+    rig.wait(lambda: time.time() > trajectory.end_time_s + 0.05, 2.0, 'the trajectory to end')
+    counters = controller.counters()
+    assert counters['skipped_syncs'] >= round(0.8 * stall_s / rig.config.period_s)
+    assert counters['stalls_beyond_bridging'] >= (1 if stall_s > 0.015 else 0)
+    records = rig.records_between(start, trajectory.end_time_s)
+    paddle_of = rig.emulator.drive.units.paddle_of
+    steps = [abs(paddle_of(r.target_counts) - r.demand_m) for r in records]
+    # Every interpolation period within v_max (the limiter's position rounding aside).
+    assert max(steps) <= rig.config.limits.v_max * rig.config.period_s + 2e-6
+    assert rig.emulator.drive.error_code == 0
+    assert controller.state is DriverState.ENABLED, controller.fault_reason
+    # The trajectory is rejoined within the limits: on it again 0.15 s after the stall.
+    late = [r for r in records if r.t > stalled[0] + 0.15]
+    assert late
+    assert max(abs(r.z - trajectory.sample(r.t).position) for r in late) < 1e-3
