@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-import os
 from pathlib import Path
 import time
 
@@ -11,12 +10,7 @@ from graph_harness import Graph, Observer, build_tables, observed_graph, start_p
 import numpy as np
 import pytest
 
-# Opt-in: on this shared virtual machine the cycle process stalls now and then for 10-75 ms
-# with every thread idle (docs/benchmarks.md); beyond the drive's bridging its demand stops
-# dead and the emulated drive may trip. It passed 5 of 6 runs on 2026-12-14 (docs/driver.md).
-pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.skipif(
-    os.environ.get('SBJ_DRIVER_LOOP') != '1',
-    reason='set SBJ_DRIVER_LOOP=1 to run the 30 s driver loop')]
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 DROPPED = 2
 
 

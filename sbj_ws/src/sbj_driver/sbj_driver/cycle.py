@@ -334,21 +334,26 @@ class CanCycle:
                 sleep(remaining - self._spin)
             while clock() < deadline:
                 pass
-            now = clock()
-            lateness = now - deadline
-            if lateness >= period:
-                skipped = int(lateness // period)
-                stats.add_missed(skipped)
-                k += skipped
-                deadline += skipped * period
-                lateness -= skipped * period
-                if previous_reference == previous_reference:
-                    reference = deadline + self._lead * period + offset
-                    client.prepare(reference, round((reference - previous_reference) / period)
-                                   * period)
-                    previous_reference = reference
-            client.before_sync()
-            sent = clock()
+            while True:
+                lateness = clock() - deadline
+                if lateness >= period:
+                    skipped = int(lateness // period)
+                    stats.add_missed(skipped)
+                    k += skipped
+                    deadline += skipped * period
+                    if previous_reference == previous_reference:
+                        reference = deadline + self._lead * period + offset
+                        client.prepare(reference, round((reference - previous_reference)
+                                                        / period) * period)
+                        previous_reference = reference
+                client.before_sync()
+                sent = clock()
+                lateness = sent - deadline
+                if lateness < period:
+                    break
+                # Stalled while sending the RPDO: its target is for a period gone by, and the
+                # drive would take it for the period this SYNC falls in. Prepare and send anew
+                # (the drive latches the last RPDO before the SYNC).
             self._sync.transmit()
             stamp = wall()
             self.sync_count += 1

@@ -41,6 +41,13 @@ from sbj_driver.runtime import DriverStatus, EmulationSettings
 
 __all__ = ['DriverNode', 'main']
 
+EMULATED_WATCHDOG_SILENT_CYCLES = 100
+"""The silence watchdog's default with emulate:=true. The emulated drive runs in the cycle's
+process on a shared machine: when the machine stops its thread for 20 ms while the master runs
+on (measured: stalls of 10-75 ms, docs/benchmarks.md), it answers nothing until it has caught
+up, which a real drive never does. 0.1 s still stops a silent emulator."""
+
+
 class DriverNode(Node):
     """Hardware driver in place of the simulator (or, emulate:=true, against the emulator)."""
 
@@ -102,8 +109,8 @@ class DriverNode(Node):
         declare(self, 'can_bitrate', 1_000_000, 'CAN bitrate [bit/s] for interfaces that set '
                 'it (not socketcan: ip link sets it).', low=10_000, high=1_000_000,
                 read_only=True)
-        declare(self, 'emulate', False, 'Run against the built-in drive emulator on a private '
-                'virtual bus.', read_only=True)
+        emulate = declare(self, 'emulate', False, 'Run against the built-in drive emulator on '
+                          'a private virtual bus.', read_only=True).value
         declare(self, 'cycle_rate_hz', d.cycle_rate_hz, 'SYNC rate of the CAN cycle [Hz].',
                 low=100, high=2000, read_only=True)
         declare(self, 'publish_rate_hz', d.publish_rate_hz, 'Rate of /sbj/joint_states [Hz], '
@@ -139,9 +146,12 @@ class DriverNode(Node):
                 'share/sbj_driver/eds/sbj_drive.eds.', read_only=True)
         declare(self, 'eds_encoder', '', "EDS file of the encoder; empty: the shipped "
                 'share/sbj_driver/eds/sbj_encoder.eds.', read_only=True)
-        declare(self, 'watchdog_silent_cycles', d.watchdog_silent_cycles, 'Cycles without the '
-                "drive's or the encoder's TPDO before quick stop and FAULT.", low=1, high=1000,
-                read_only=True)
+        declare(self, 'watchdog_silent_cycles',
+                EMULATED_WATCHDOG_SILENT_CYCLES if emulate else d.watchdog_silent_cycles,
+                "Cycles without the drive's or the encoder's TPDO before quick stop and FAULT "
+                f'(default {d.watchdog_silent_cycles}; {EMULATED_WATCHDOG_SILENT_CYCLES} with '
+                "emulate:=true, where the emulator's own stalls are not the drive's).",
+                low=1, high=1000, read_only=True)
         declare(self, 'csp_lead_cycles', d.csp_lead_cycles, 'Cycles after its SYNC at which '
                 'the drive reaches a target position (its CSP delay).', low=0, high=10,
                 read_only=True)

@@ -122,3 +122,22 @@ def test_reset_fault_service(graph: Any) -> None:
     # OK, or WARN if this loaded machine made the cycle miss a SYNC in that second.
     waiter(lambda: state() == 'enabled' and diagnostics[-1].status[0].level
            != DiagnosticStatus.ERROR, 5.0, spin, 'the driver enabled again')
+
+
+def test_the_emulated_drive_gets_a_longer_silence_watchdog_unless_set(ros_context: Any) -> None:
+    from rclpy.parameter import Parameter
+    from sbj_driver.config import DriverConfig
+    from sbj_driver.driver_node import EMULATED_WATCHDOG_SILENT_CYCLES, DriverNode
+
+    common = [Parameter('emulate', value=True), Parameter('cycle_host', value='thread'),
+              Parameter('emulator_world', value='clamped')]
+    for extra, expected in (([], EMULATED_WATCHDOG_SILENT_CYCLES),
+                            ([Parameter('watchdog_silent_cycles', value=7)], 7)):
+        node = DriverNode(context=ros_context, parameter_overrides=common + extra)
+        try:
+            assert node.get_parameter('watchdog_silent_cycles').value == expected
+            assert node.host.runtime.config.watchdog_silent_cycles == expected  # type: ignore[attr-defined]
+        finally:
+            assert node.shutdown_axis().at_rest
+            node.destroy_node()
+    assert DriverConfig().watchdog_silent_cycles == 20  # the hardware default

@@ -290,9 +290,11 @@ class Emulator:
                 encoder.apply_pending()
             if drive.on_sync(self._step, grid.time_of(slot), answer):
                 drive.record(now)
-        # The answers are on the bus: let the driver's threads take the GIL before the world's
-        # step (0.2 ms with the plant), which the real drive would not make them wait for.
-        time.sleep(_YIELD_S)
+        if answer:
+            # The answers are on the bus: let the driver's threads take the GIL before the
+            # world's step, which the real drive would not make them wait for. (Behind, the
+            # emulator catches up at full speed instead.)
+            time.sleep(_YIELD_S)
         with self._lock:
             self.world.advance([drive.move(grid.time_of(self._step + 1))])
             self._step += 1
