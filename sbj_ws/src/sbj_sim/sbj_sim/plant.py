@@ -1085,27 +1085,33 @@ class Plant:
         """Advance by n physics steps; return what happened."""
         if n < 0:
             raise PlantTimeError(f'cannot advance by {n} steps')
-        blocks: list[SampleBlock] = []
-        target = self._k + n
-        while True:
-            self._apply_due_pushes()
-            if self._k >= target:
-                break
-            torque = self._update_swing_up()
-            limit = min(target - self._k, self.config.chunk_steps)
-            if self._pushes_due:
-                limit = min(limit, self._pushes_due[0][0] - self._k)
-            if self._swing_up is not None:
-                su = self._swing_up
-                done = (self._k - su.start_step) % su.period_steps
-                limit = min(limit, su.period_steps - done)
-            blocks.append(self._run_chunk(limit, torque))
+        blocks = [self._run_chunk(steps, torque)
+                  for steps, torque in self._chunks(self._k + n)]
         if not blocks:
             blocks.append(self._run_chunk(0, 0.0))
         elif self._pushes_applied:
             # Pushes at the final boundary: report them with this block.
             blocks.append(self._run_chunk(0, 0.0))
         return blocks[0] if len(blocks) == 1 else SampleBlock.concatenate(blocks)
+
+    def _chunks(self, target: int) -> Iterator[tuple[int, float]]:
+        """Yield (steps, pivot torque) of the chunks up to step `target`, pushes applied between.
+
+        A chunk ends at the next push, swing-up update or `chunk_steps`; the caller advances
+        the plant by its steps before taking the next.
+        """
+        while True:
+            self._apply_due_pushes()
+            if self._k >= target:
+                return
+            torque = self._update_swing_up()
+            steps = min(target - self._k, self.config.chunk_steps)
+            if self._pushes_due:
+                steps = min(steps, self._pushes_due[0][0] - self._k)
+            if self._swing_up is not None:
+                su = self._swing_up
+                steps = min(steps, su.period_steps - (self._k - su.start_step) % su.period_steps)
+            yield steps, torque
 
     def _apply_due_pushes(self) -> None:
         while self._pushes_due and self._pushes_due[0][0] <= self._k:
@@ -1284,24 +1290,13 @@ class Plant:
             raise PlantTimeError(f'cannot advance by {n} steps')
         if not math.isfinite(acceleration):
             raise ValueError(f'acceleration={acceleration} is not finite')
-        target = self._k + n
-        while True:
-            self._apply_due_pushes()
-            if self._k >= target:
-                break
-            torque = self._update_swing_up()
-            limit = target - self._k
-            if self._pushes_due:
-                limit = min(limit, self._pushes_due[0][0] - self._k)
-            if self._swing_up is not None:
-                su = self._swing_up
-                limit = min(limit, su.period_steps - (self._k - su.start_step) % su.period_steps)
+        for steps, torque in self._chunks(self._k + n):
             z0, v0 = self._paddle
-            k = np.arange(1, limit + 1)
+            k = np.arange(1, steps + 1)
             elapsed = k / self._rate
             times = self._t0 + (self._k + k) / self._rate
             self._integrate(times, z0 + (v0 + 0.5 * acceleration * elapsed) * elapsed,
-                            v0 + acceleration * elapsed, np.full(limit, acceleration), torque)
+                            v0 + acceleration * elapsed, np.full(steps, acceleration), torque)
         self._pushes_applied.clear()
         driven = LimiterState(*self._paddle)
         if is_recoverable(self.limits, driven):
