@@ -226,6 +226,7 @@ class DriveController:
         self.answer_time = math.nan
         self._got = 0
         self._sync_wall = -math.inf
+        self._prepared_state: LimiterState | None = None
         self._expected = _DRIVE | _ANGLE
         self._statusword = 0
         self._actual_counts: int | None = None
@@ -429,9 +430,9 @@ class DriveController:
 
     def before_sync(self) -> None:
         """Clear the answer flags and send the prepared RPDO (cycle thread, before SYNC)."""
+        self._sync_wall = time.time()  # first: a TPDO handled from here on is checked against it
         self._got = 0
         self.answered.clear()
-        self._sync_wall = time.time()
         if self._pdo_active:
             self._rpdo.transmit()
 
@@ -450,6 +451,8 @@ class DriveController:
             self._measure(stamp_s)
             self._supervise()
             self._prepare_target(reference_s, dt_s)
+            limiter = self._limiter
+            self._prepared_state = None if limiter is None else limiter.state
         except Exception as err:  # the cycle must keep sending SYNC
             counters.cycle_errors += 1
             logger.exception('sbj_driver: cycle step failed')
@@ -474,8 +477,10 @@ class DriveController:
             self._fault(f'internal error preparing the target: {err!r}')
 
     def _bridge(self, skipped: int, period: float) -> None:
-        # The limiter is one period past the drive's last target (the one prepared for the
-        # first skipped SYNC was never sent); the drive has bridged `skipped` periods since.
+        # The state prepared after the last SYNC is one period past the drive's last target
+        # (it was for the first skipped SYNC, never sent); the drive has bridged `skipped`
+        # periods since. From that state, not the limiter's now: a second preparation (a stall
+        # while sending the first) must not bridge from a target the drive never latched.
         counters = self._counters
         with self._lock:
             limiter = self._limiter
@@ -484,7 +489,7 @@ class DriveController:
                 return
             counters.skipped_syncs += skipped
             bridging = self.config.csp_bridging_cycles
-            last = limiter.state
+            last = self._prepared_state or limiter.state
             limits = limiter.limits
             position = last.position + last.velocity * period * (min(skipped, bridging) - 1)
             velocity = last.velocity
@@ -827,6 +832,7 @@ class DriveController:
                     self._limiter = PaddleLimiter(self.config.limits, state)
                 else:
                     self._limiter.reset(state)
+                self._prepared_state = None
             except UnrecoverableStateError as err:
                 self._state = DriverState.FAULT
                 self._fault_reason = (f'paddle at {position:.6f} m is outside the stroke '

@@ -40,6 +40,10 @@ __all__ = [
 logger = logging.getLogger(__name__)
 T = TypeVar('T')
 
+_RESENDS = 2
+"""Times a target is prepared and sent anew when sending its RPDO stalled past the period; a
+machine that stalls every time gets its SYNC sent late rather than not at all."""
+
 
 def set_realtime(priority: int) -> str:
     """Give the calling thread (and threads it starts) SCHED_FIFO priority; return what happened.
@@ -334,7 +338,10 @@ class CanCycle:
                 sleep(remaining - self._spin)
             while clock() < deadline:
                 pass
-            while True:
+            # The target in the RPDO; a re-preparation counts its skip from the one prepared
+            # after the last SYNC sent (the client bridges from that), however many passes.
+            sent_reference = previous_reference
+            for attempt in range(_RESENDS + 1):
                 lateness = clock() - deadline
                 if lateness >= period:
                     skipped = int(lateness // period)
@@ -345,15 +352,16 @@ class CanCycle:
                         reference = deadline + self._lead * period + offset
                         client.prepare(reference, round((reference - previous_reference)
                                                         / period) * period)
-                        previous_reference = reference
+                        sent_reference = reference
                 client.before_sync()
                 sent = clock()
                 lateness = sent - deadline
-                if lateness < period:
+                if lateness < period or attempt == _RESENDS or self._stop.is_set():
                     break
                 # Stalled while sending the RPDO: its target is for a period gone by, and the
                 # drive would take it for the period this SYNC falls in. Prepare and send anew
                 # (the drive latches the last RPDO before the SYNC).
+            previous_reference = sent_reference
             self._sync.transmit()
             stamp = wall()
             self.sync_count += 1

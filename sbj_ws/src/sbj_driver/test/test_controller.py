@@ -236,6 +236,47 @@ def test_a_late_trajectory_is_obeyed_from_now_on(rig: Any) -> None:
     assert rig.emulator.axis.z == pytest.approx(0.12, abs=2e-6)
 
 
+@pytest.mark.parametrize(('stall_s', 'rejoin_s'), [
+    (0.004, 0.15),  # twice 4 ms at 0.85 m/s: bridged
+    # Twice 8 ms: each within the drive's bridging, together beyond it (the drive holds); at
+    # 0.85 m/s the limiter then chases a trajectory using 16 of its 20 m/s^2 for a while.
+    (0.008, None),
+])
+def test_a_stall_while_sending_the_rpdo_sends_a_target_for_the_late_sync(
+        rig: Any, cosine: Any, stall_s: float, rejoin_s: float | None) -> None:
+    depth, frequency_hz = 0.045, 3.0
+    # The RPDO goes out, then the cycle stops (twice in a row: the target prepared anew
+    # stalls as well). The SYNC must not carry a target for a period gone by, and the second
+    # preparation must bridge from what the drive last latched, not from the first one.
+    start = time.time() + 0.03
+    trajectory = cosine(start, 0.6, depth=depth, frequency_hz=frequency_hz)
+    controller = rig.controller
+    before_sync = controller.before_sync
+    stalls: list[float] = []
+
+    def stalling() -> None:
+        before_sync()
+        if len(stalls) < 2 and time.time() > start + 0.25 / frequency_hz:
+            stalls.append(time.time())
+            time.sleep(stall_s)
+
+    controller.before_sync = stalling  # type: ignore[method-assign]
+    assert controller.accept_trajectory(trajectory) is None
+    rig.wait(lambda: time.time() > trajectory.end_time_s + 0.05, 2.0, 'the trajectory to end')
+    assert len(stalls) == 2
+    assert controller.counters()['skipped_syncs'] >= round(1.6 * stall_s / rig.config.period_s)
+    records = rig.records_between(start, trajectory.end_time_s)
+    paddle_of = rig.emulator.drive.units.paddle_of
+    steps = [abs(paddle_of(r.target_counts) - r.demand_m) for r in records]
+    assert max(steps) <= rig.config.limits.v_max * rig.config.period_s + 2e-6
+    assert rig.emulator.drive.error_code == 0
+    assert controller.state is DriverState.ENABLED, controller.fault_reason
+    if rejoin_s is not None:
+        late = [r for r in records if r.t > stalls[-1] + rejoin_s]
+        assert late
+        assert max(abs(r.z - trajectory.sample(r.t).position) for r in late) < 1e-3
+
+
 @pytest.mark.parametrize(('stall_s', 'depth', 'frequency_hz'), [
     (0.005, 0.045, 3.0),  # bridged at 0.85 m/s
     (0.025, 0.03, 1.5),  # beyond the bridging: the drive holds, at 0.28 m/s

@@ -1300,9 +1300,11 @@ class Plant:
         self._pushes_applied.clear()
         driven = LimiterState(*self._paddle)
         if is_recoverable(self.limits, driven):
-            # A later command starts from where the paddle was driven to.
+            # A later command starts from where the paddle was driven to (setpoint and motor).
             self._limiter.reset(driven)
             self._limiter_start = self._paddle
+            if self._servo_limiter is not None:
+                self._servo_limiter.reset(driven)
 
     def _step_ball(self, ball: BallSimulator, times: FloatArray, states: FloatArray
                    ) -> list[BallEvent]:

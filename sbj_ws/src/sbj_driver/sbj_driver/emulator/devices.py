@@ -426,7 +426,9 @@ class DriveEmulator(EmulatedNode):
         `bridging_cycles` periods, then holds, as CSP drives bridge a late target; always
         within the software position limits.
         """
-        t = self._clock if now is None else now
+        # Never before the last period moved: a grid that moved back (a SYNC a period late
+        # taken for the next period) must not make the demand jump back.
+        t = self._clock if now is None else max(now, self._clock)
         self._segment = (t, self.demand_at(t), self.units.paddle_of(self._clamped_target()))
         self._latches.append((t, self._segment[2]))
 

@@ -275,9 +275,9 @@ class Emulator:
             # after the start of its slot (the world's time now).
             latch_s = min(max(now - grid.time_of(slot), 0.0), self.period_s)
             # A real drive answers within microseconds. An emulator that gets here after the
-            # master has given up waiting (GIL, scheduling) stays silent for this SYNC: an
-            # answer sent now would arrive in the next cycle and be taken for its own.
-            answer = time.time() - now < self._answer_window_s
+            # master has given up waiting (its deadline, the slot's start, + 0.8 T) stays silent
+            # for this SYNC: an answer sent now could be taken for the next SYNC's.
+            answer = time.time() < grid.time_of(slot) + self._answer_window_s
             if not answer:
                 self.late_answers_dropped += 1
             angle = self.world.pendulum_angle(latch_s)
