@@ -439,11 +439,10 @@ class DriveEmulator(EmulatedNode):
         if u <= 1.0:
             return start + (end - start) * max(u, 0.0)
         demand = end + (end - start) * min(u - 1.0, self.bridging_cycles)
-        low = self._od_value(0x607D, -(2**31), 1)
-        high = self._od_value(0x607D, 2**31 - 1, 2)
-        if low < high:
-            units = self.units
-            demand = min(max(demand, units.paddle_of(low)), units.paddle_of(high))
+        limits = self._software_limits()
+        if limits is not None:
+            paddle_of = self.units.paddle_of
+            demand = min(max(demand, paddle_of(limits[0])), paddle_of(limits[1]))
         return demand
 
     def record(self, t: float) -> None:
@@ -482,10 +481,15 @@ class DriveEmulator(EmulatedNode):
             axis.brake(axis.limits.a_max)
         return axis.z, axis.v
 
-    def _clamped_target(self) -> int:
+    def _software_limits(self) -> tuple[int, int] | None:
+        """Return the software position limits 0x607D [counts], or None if unset."""
         low = self._od_value(0x607D, -(2**31), 1)
         high = self._od_value(0x607D, 2**31 - 1, 2)
-        return min(max(self._target, low), high) if low < high else self._target
+        return (low, high) if low < high else None
+
+    def _clamped_target(self) -> int:
+        limits = self._software_limits()
+        return self._target if limits is None else min(max(self._target, limits[0]), limits[1])
 
     def _check_following(self, demand_m: float) -> None:
         error = self.units.counts_of(demand_m) - self.units.counts_of(self.axis.z)

@@ -273,11 +273,12 @@ class Emulator:
                 self._step += behind
             # The devices latch their positions when the SYNC arrives, which is up to a period
             # after the start of its slot (the world's time now).
-            latch_s = min(max(now - grid.time_of(slot), 0.0), self.period_s)
+            slot_start = grid.time_of(slot)
+            latch_s = min(max(now - slot_start, 0.0), self.period_s)
             # A real drive answers within microseconds. An emulator that gets here after the
             # master has given up waiting (its deadline, the slot's start, + 0.8 T) stays silent
             # for this SYNC: an answer sent now could be taken for the next SYNC's.
-            answer = time.time() < grid.time_of(slot) + self._answer_window_s
+            answer = time.time() < slot_start + self._answer_window_s
             if not answer:
                 self.late_answers_dropped += 1
             angle = self.world.pendulum_angle(latch_s)
@@ -288,7 +289,7 @@ class Emulator:
                 encoder.angle_rad = angle
                 encoder.send_tpdos(answer)
                 encoder.apply_pending()
-            if drive.on_sync(self._step, grid.time_of(slot), answer):
+            if drive.on_sync(self._step, slot_start, answer):
                 drive.record(now)
         if answer:
             # The answers are on the bus: let the driver's threads take the GIL before the
