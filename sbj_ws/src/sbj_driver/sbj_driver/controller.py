@@ -910,6 +910,10 @@ class DriveController:
                     self.drive.state = DriveState.READY_TO_SWITCH_ON.value
                 except (RuntimeError, ValueError) as err:
                     self._emit('warn', f'stop: could not disable the drive: {err}')
+            # The last measurement before PRE-OPERATIONAL, where the drive stops sending TPDOs:
+            # a cycle after it would count the drive as silent.
+            measured = self._measured
+            silent = self._counters.missing_drive > 0
             self._pdo_active = False
             for node in self._nodes():
                 try:
@@ -917,8 +921,6 @@ class DriveController:
                 except Exception as err:  # the bus may be gone already
                     self._emit('warn', f'stop: NMT pre-operational to node {node.id} failed: '
                                        f'{err}')
-            measured = self._measured
-            silent = self._counters.missing_drive > 0
             position = math.nan if measured is None or silent else measured.z_p
             velocity = math.nan if measured is None or silent else measured.z_p_dot
             if interrupted:
