@@ -910,10 +910,10 @@ class DriveController:
                     self.drive.state = DriveState.READY_TO_SWITCH_ON.value
                 except (RuntimeError, ValueError) as err:
                     self._emit('warn', f'stop: could not disable the drive: {err}')
-            # The last measurement before PRE-OPERATIONAL, where the drive stops sending TPDOs:
-            # a cycle after it would count the drive as silent.
+            # The last measurement before PRE-OPERATIONAL, where the drive stops sending TPDOs.
+            # Silent as the watchdog means it: one missing answer is not silence.
             measured = self._measured
-            silent = self._counters.missing_drive > 0
+            silent = self._counters.missing_drive > self.config.watchdog_silent_cycles
             self._pdo_active = False
             for node in self._nodes():
                 try:
