@@ -162,21 +162,6 @@ class _Counters:
     stalls_beyond_bridging: int = 0
 
 
-def _from_now(trajectory: PaddleTrajectory, now: float) -> PaddleTrajectory:
-    """Return the part of a trajectory from now on [s] (cubic), or raise if it has ended."""
-    setpoint = trajectory.sample(now)
-    if setpoint is None:
-        raise TrajectoryError(f'it ended {now - trajectory.end_time_s:.4f} s before it arrived')
-    rel = now - trajectory.start_time_s
-    keep = [i for i, t in enumerate(trajectory.t.tolist()) if t > rel + 1e-9]
-    if not keep:
-        raise TrajectoryError('it ends now')
-    return PaddleTrajectory.from_points(
-        now, [0.0, *(float(trajectory.t[i]) - rel for i in keep)],
-        [setpoint.position, *(float(trajectory.positions[i]) for i in keep)],
-        [setpoint.velocity, *(float(trajectory.velocities[i]) for i in keep)])
-
-
 def _nmt_boot_waiter(node: canopen.RemoteNode) -> threading.Event:
     """Return an event set on every boot-up (heartbeat state 0) of the node."""
     event = threading.Event()
@@ -332,7 +317,7 @@ class DriveController:
         reason: str | None = None
         if trajectory.begin_time_s < now:
             try:
-                trajectory = _from_now(trajectory, now)
+                trajectory = trajectory.from_time(now)
             except TrajectoryError as err:
                 reason = f'stale trajectory refused: {err}'
             else:

@@ -1,7 +1,7 @@
 # What the commander is doing.
 
 std_msgs/Header header
-# idle, aligning, juggling, swing_up
+# waiting (for a peak), swing_up, approach, juggling, state_lost
 string mode
 # nearest, interpolated or online
 string feedback
@@ -11,7 +11,14 @@ float64 active_amplitude_deg
 float64 target_amplitude_deg
 # nominal impacts since juggling started
 uint32 impact_count
-# transitions that fell back to the nominal motion (late or failed table answer)
+# transitions that fell back to the nominal motion (late, failed or unfit table answer,
+# no deviation)
 uint32 fallbacks
 # the last reason for a fallback, empty if none
 string last_fallback_reason
+# transitions answered by the table server
+uint32 table_answers
+# transitions answered by the online solve (feedback online)
+uint32 online_answers
+# online solves that missed their deadline, so that the table was asked instead
+uint32 online_misses

@@ -247,6 +247,25 @@ class PaddleTrajectory:
             None if accelerations is None else np.asarray(accelerations, dtype=np.float64),
         )
 
+    def from_time(self, now: float) -> PaddleTrajectory:
+        """Return the part of the trajectory from now on [s] (cubic): a late arrival obeyed.
+
+        Raises:
+            TrajectoryError: it ended before now, or ends now.
+
+        """
+        setpoint = self.sample(now)
+        if setpoint is None:
+            raise TrajectoryError(f'it ended {now - self.end_time_s:.4f} s before it arrived')
+        rel = now - self.start_time_s
+        keep = [i for i, t in enumerate(self.t.tolist()) if t > rel + 1e-9]
+        if not keep:
+            raise TrajectoryError('it ends now')
+        return PaddleTrajectory.from_points(
+            now, [0.0, *(float(self.t[i]) - rel for i in keep)],
+            [setpoint.position, *(float(self.positions[i]) for i in keep)],
+            [setpoint.velocity, *(float(self.velocities[i]) for i in keep)])
+
 
 @dataclass(frozen=True)
 class _Piece:

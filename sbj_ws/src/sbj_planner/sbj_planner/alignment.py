@@ -15,6 +15,7 @@ from sbj_model import (
 
 from sbj_planner.cycle import PaddlePlan, ScheduledImpact, strike_plan
 from sbj_planner.deviation import LEFT, RIGHT, StateSample
+from sbj_planner.errors import ApproachError
 
 
 @dataclass(frozen=True)
@@ -27,18 +28,29 @@ class Peak:
 
 
 class PeakDetector:
-    """Finds turning points (phi' changing sign) in a stream of samples."""
+    """Finds turning points (phi' changing sign) in a stream of samples.
 
-    def __init__(self, min_amplitude: float) -> None:
+    A turning point counts only after phi' kept one sign for min_run_s: a real peak ends a
+    half-swing, while the start of a release from rest, or encoder noise near rest, flips
+    the sign of the estimated phi' after a sample or two.
+    """
+
+    def __init__(self, min_amplitude: float, min_run_s: float = 0.2) -> None:
         self.min_amplitude = min_amplitude
+        self.min_run_s = min_run_s
         self._last: StateSample | None = None
+        self._run_start: float | None = None
 
     def add(self, sample: StateSample) -> Peak | None:
         """Feed one sample; return the peak it completes, if any."""
         last, self._last = self._last, sample
         if last is None or sample.t <= last.t:
+            self._run_start = sample.t if last is None else self._run_start
             return None
         if last.phi_dot == sample.phi_dot or (last.phi_dot > 0.0) == (sample.phi_dot > 0.0):
+            return None
+        run_start, self._run_start = self._run_start, sample.t
+        if run_start is None or last.t - run_start < self.min_run_s:
             return None
         s = last.phi_dot / (last.phi_dot - sample.phi_dot)
         t = last.t + s * (sample.t - last.t)
@@ -93,7 +105,7 @@ def plan_approach(params: ModelParams, amplitude: float, peak: Peak,
                                  solver=solver)  # type: ignore[arg-type]
     solution = problem.solve(start)
     if not solution.success:
-        raise RuntimeError(f'the approach problem did not solve ({solution.return_status})')
+        raise ApproachError(f'the approach problem did not solve ({solution.return_status})')
     t0 = peak.t + constants.flight_time + tau
     first = ScheduledImpact(0, peak.t + 2.0 * constants.flight_time, peak.side, amplitude)
     plan = PaddlePlan(t0 + solution.t, solution.states[:, 2].copy(),

@@ -123,3 +123,106 @@ class SampleWindow:
         delta_phi, delta_phi_dot = mirrored_deviation(phi, phi_dot, side, amplitude)
         return Deviation(t_impact=t_impact, side=side, amplitude=amplitude,
                          delta_phi=delta_phi, delta_phi_dot=delta_phi_dot, sample_gap=gap)
+
+
+@dataclass(frozen=True)
+class ScheduledDeviation:
+    """A nominal impact to measure at: index, time [s], side, amplitude [rad]."""
+
+    index: int
+    time: float
+    side: int
+    amplitude: float
+
+
+@dataclass(frozen=True)
+class Measured:
+    """The deviation at a scheduled impact."""
+
+    index: int
+    deviation: Deviation
+
+
+@dataclass(frozen=True)
+class Missed:
+    """A scheduled impact whose deviation cannot be given, and why."""
+
+    index: int
+    time: float
+    why: str
+
+
+class DeviationTracker:
+    """The deviation node's logic: scheduled impacts in, one deviation (or a miss) each out.
+
+    A deviation is given as soon as a sample after the impact arrives (the two samples around
+    it closer than max_gap_s); an impact whose samples cannot give one is missed, and so is
+    one still without a sample after it give_up_after_s after it by the clock (`tick`: the
+    samples may have stopped). The deviation node and the offline loop both use it.
+    """
+
+    def __init__(self, max_gap_s: float = 0.02, give_up_after_s: float = 0.04,
+                 keep_s: float = 2.0) -> None:
+        self.window = SampleWindow(keep_s=keep_s)
+        self.max_gap_s = max_gap_s
+        self.give_up_after_s = give_up_after_s
+        self.pending: dict[int, ScheduledDeviation] = {}
+        self.measured = 0
+        self.missed = 0
+        self._clock_offset: float | None = None
+
+    def schedule(self, impact: ScheduledDeviation) -> list[Measured | Missed]:
+        """Remember a coming impact (a repeated index replaces the earlier one)."""
+        if impact.side not in (LEFT, RIGHT):
+            raise ValueError(f'impact {impact.index}: side {impact.side} is not LEFT (1) or '
+                             'RIGHT (-1)')
+        self.pending[impact.index] = impact
+        return self._answer()
+
+    def add(self, sample: StateSample, now: float | None = None) -> list[Measured | Missed]:
+        """Add a sample (arrived at clock time now); return what it answers.
+
+        A non-finite or out-of-order sample is dropped (counted in window.rejected).
+        """
+        if self.window.add(sample) and now is not None:
+            self._clock_offset = now - sample.t
+        return self._answer() if self.pending else []
+
+    def tick(self, now: float) -> list[Missed]:
+        """Give up on the impacts that have waited give_up_after_s by the clock [s].
+
+        The clock is carried over to the samples' time by the offset seen at the last sample
+        (`add(sample, now)`), so stamps of another clock (a bag played back) work too.
+        """
+        if self._clock_offset is None:
+            return []
+        sample_time = now - self._clock_offset
+        out = []
+        for index, impact in sorted(self.pending.items()):
+            if sample_time > impact.time + self.give_up_after_s:
+                out.append(Missed(index, impact.time, f'no sample within '
+                                  f'{self.give_up_after_s:g} s after it'))
+                self.missed += 1
+                del self.pending[index]
+        return out
+
+    def _answer(self) -> list[Measured | Missed]:
+        latest = self.window.latest
+        if latest is None:
+            return []
+        out: list[Measured | Missed] = []
+        for index, impact in sorted(self.pending.items()):
+            result = self.window.deviation(impact.time, impact.side, impact.amplitude,
+                                           self.max_gap_s)
+            if isinstance(result, Deviation):
+                out.append(Measured(index, result))
+                self.measured += 1
+                del self.pending[index]
+            elif (result is not Pending.NO_SAMPLE_AFTER
+                  or latest.t > impact.time + self.give_up_after_s):
+                why = (result.value if result is not Pending.NO_SAMPLE_AFTER
+                       else f'no sample within {self.give_up_after_s:g} s after it')
+                out.append(Missed(index, impact.time, why))
+                self.missed += 1
+                del self.pending[index]
+        return out

@@ -1,11 +1,13 @@
-"""Deviation of the pendulum at each nominal impact."""
+"""Deviation of the pendulum at each nominal impact (sbj_planner.deviation.DeviationTracker)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sbj_interfaces.msg import ImpactDeviation, ImpactSchedule
 from sbj_ros.convert import pendulum_of, to_seconds, to_time
 from sbj_ros.node_main import NAMESPACE, run_node
@@ -13,7 +15,16 @@ from sbj_ros.params import declare
 from sbj_ros.qos import COMMAND_QOS, STATE_QOS
 from sensor_msgs.msg import JointState
 
-from sbj_planner.deviation import Deviation, Pending, SampleWindow, StateSample
+from sbj_planner.deviation import (
+    DeviationTracker,
+    Measured,
+    Missed,
+    ScheduledDeviation,
+    StateSample,
+)
+
+#: How often pending impacts are checked against give_up_after_s [s].
+GIVE_UP_CHECK_S = 0.01
 
 
 class DeviationNode(Node):
@@ -21,32 +32,60 @@ class DeviationNode(Node):
 
     def __init__(self, context: Context | None = None) -> None:
         super().__init__('deviation', namespace=NAMESPACE, context=context)
-        self.max_gap_s = declare(
+        max_gap_s = declare(
             self, 'max_sample_gap_s', 0.02,
             'Widest gap between the two samples around an impact that is still interpolated.',
             low=0.001, high=0.2).value
-        self.give_up_s = declare(
+        give_up_s = declare(
             self, 'give_up_after_s', 0.04,
             'How long after a nominal impact to wait for the sample that brackets it.',
             low=0.001, high=1.0).value
-        self.window = SampleWindow(keep_s=2.0)
-        self.pending: dict[int, ImpactSchedule] = {}
-        self.published = 0
-        self.missed = 0
+        self.tracker = DeviationTracker(max_gap_s=max_gap_s, give_up_after_s=give_up_s)
         self.publisher = self.create_publisher(ImpactDeviation, 'impact_deviation', COMMAND_QOS)
         self.create_subscription(JointState, 'joint_states', self.on_state, STATE_QOS)
         self.create_subscription(ImpactSchedule, 'impact_schedule', self.on_schedule,
                                  COMMAND_QOS)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.create_timer(GIVE_UP_CHECK_S, self.on_tick)
         self.get_logger().info('deviation node up')
+
+    def on_tick(self) -> None:
+        """Give up on impacts whose bracketing sample has not come in time."""
+        if self.tracker.pending:
+            self.publish(list(self.tracker.tick(self.now_s())))
+
+    def now_s(self) -> float:
+        """Return the node clock [s]."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    @property
+    def published(self) -> int:
+        """Return the deviations published so far."""
+        return self.tracker.measured
+
+    @property
+    def missed(self) -> int:
+        """Return the impacts without a deviation so far."""
+        return self.tracker.missed
+
+    def on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Apply the two time limits at once (the ranges are the descriptors')."""
+        for parameter in parameters:
+            if parameter.name == 'max_sample_gap_s':
+                self.tracker.max_gap_s = float(parameter.value)
+            elif parameter.name == 'give_up_after_s':
+                self.tracker.give_up_after_s = float(parameter.value)
+        return SetParametersResult(successful=True)
 
     def on_schedule(self, msg: ImpactSchedule) -> None:
         """Remember a coming nominal impact (a repeated index replaces the earlier one)."""
-        if msg.side not in (ImpactSchedule.LEFT, ImpactSchedule.RIGHT):
-            self.get_logger().warning(f'impact {msg.impact_index}: side {msg.side} is not '
-                                      'LEFT (1) or RIGHT (-1); ignored')
+        try:
+            answers = self.tracker.schedule(ScheduledDeviation(
+                msg.impact_index, to_seconds(msg.impact_time), msg.side, msg.amplitude))
+        except ValueError as err:
+            self.get_logger().warning(f'{err}; ignored')
             return
-        self.pending[msg.impact_index] = msg
-        self.try_pending()
+        self.publish(answers)
 
     def on_state(self, msg: JointState) -> None:
         """Add a sample and answer every impact it now brackets."""
@@ -55,39 +94,24 @@ class DeviationNode(Node):
             self.get_logger().warning('joint state without a finite pendulum_joint; ignored',
                                       throttle_duration_sec=5.0)
             return
-        self.window.add(StateSample(*sample))
-        if self.pending:
-            self.try_pending()
+        answers = self.tracker.add(StateSample(*sample), self.now_s())
+        if answers:
+            self.publish(answers)
 
-    def try_pending(self) -> None:
-        """Publish the deviations that can be computed; give up on those too old."""
-        latest = self.window.latest
-        if latest is None:
-            return
-        for index, schedule in sorted(self.pending.items()):
-            t_impact = to_seconds(schedule.impact_time)
-            result = self.window.deviation(t_impact, schedule.side, schedule.amplitude,
-                                           self.max_gap_s)
-            if isinstance(result, Deviation):
-                self.publish(index, result)
-                del self.pending[index]
-            elif result is not Pending.NO_SAMPLE_AFTER or latest.t > t_impact + self.give_up_s:
-                why = (result.value if result is not Pending.NO_SAMPLE_AFTER
-                       else f'no sample within {self.give_up_s} s after it')
-                self.get_logger().warning(
-                    f'impact {index} at {t_impact:.3f} s: no deviation ({why})')
-                self.missed += 1
-                del self.pending[index]
-
-    def publish(self, index: int, deviation: Deviation) -> None:
-        """Publish one deviation."""
-        msg = ImpactDeviation(side=deviation.side, amplitude=deviation.amplitude,
-                              delta_phi=deviation.delta_phi,
-                              delta_phi_dot=deviation.delta_phi_dot, impact_index=index,
-                              sample_gap=deviation.sample_gap)
-        msg.header.stamp = to_time(deviation.t_impact)
-        self.publisher.publish(msg)
-        self.published += 1
+    def publish(self, answers: list[Measured | Missed]) -> None:
+        """Publish each deviation; log each miss."""
+        for answer in answers:
+            if isinstance(answer, Missed):
+                self.get_logger().warning(f'impact {answer.index} at {answer.time:.3f} s: no '
+                                          f'deviation ({answer.why})')
+                continue
+            deviation = answer.deviation
+            msg = ImpactDeviation(side=deviation.side, amplitude=deviation.amplitude,
+                                  delta_phi=deviation.delta_phi,
+                                  delta_phi_dot=deviation.delta_phi_dot,
+                                  impact_index=answer.index, sample_gap=deviation.sample_gap)
+            msg.header.stamp = to_time(deviation.t_impact)
+            self.publisher.publish(msg)
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -17,3 +17,7 @@ class TableBuildError(PlannerError):
 
 class SelectionError(PlannerError, ValueError):
     """A deviation or side that no table entry can answer."""
+
+
+class ApproachError(PlannerError):
+    """No approach from a measured peak to the first strike could be planned."""

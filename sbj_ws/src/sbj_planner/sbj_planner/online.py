@@ -217,8 +217,9 @@ class OnlinePlanner:
                              f'{amplitudes}')
         if solver not in SOLVERS:
             raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
-        if not (math.isfinite(budget_s) and budget_s > 0.0):
-            raise ValueError(f'budget_s must be positive, got {budget_s}')
+        if not (math.isfinite(budget_s) and budget_s >= 0.0):
+            raise ValueError(f'budget_s must be zero (every answer misses: the table answers) '
+                             f'or positive, got {budget_s}')
         if max_iter < MIN_ITERATIONS or n_intervals < 2:
             raise ValueError(f'need max_iter >= {MIN_ITERATIONS} and n_intervals >= 2, got '
                              f'{max_iter}, {n_intervals}')

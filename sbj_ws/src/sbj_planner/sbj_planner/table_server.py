@@ -12,15 +12,16 @@ import threading
 from rclpy.context import Context
 from rclpy.node import Node
 from sbj_interfaces.srv import GetPaddleTrajectory
-from sbj_model import ModelError, load_params, striking_acceleration
+from sbj_model import ModelError, load_params, params_hash, striking_acceleration
 from sbj_ros.convert import paddle_trajectory, to_seconds
-from sbj_ros.node_main import NAMESPACE, run_node
+from sbj_ros.node_main import NAMESPACE, StartupError, run_node
 from sbj_ros.params import declare
 from sbj_ros.qos import LATCHED_QOS
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from sbj_planner.build_tables import build_and_save
 from sbj_planner.errors import SelectionError
+from sbj_planner.feedback import Feedback, FeedbackError
 from sbj_planner.ladder import PAPER_AMPLITUDES_DEG, AmplitudeLadder, format_deg
 from sbj_planner.tables import (
     AmplitudeTable,
@@ -31,8 +32,6 @@ from sbj_planner.tables import (
     load_or_none,
     table_path,
 )
-
-FEEDBACK_MODES = ('nearest', 'interpolated')
 
 
 class TableServer(Node):
@@ -54,6 +53,10 @@ class TableServer(Node):
         self.build_jobs = declare(self, 'build_jobs', 2, 'Processes for building tables.',
                                   low=1, high=16, read_only=True).value
         self.params = load_params(params_file or None)
+        self.params_hash = params_hash(self.params)
+        if not amplitudes_deg:
+            raise StartupError('amplitudes_deg is empty: list the amplitudes to hold tables '
+                               'for, for example -p "amplitudes_deg:=[20.0, 21.0]"')
         self.ladder = AmplitudeLadder.from_deg(amplitudes_deg)
         self.table_dir = Path(table_dir) if table_dir else default_table_dir(self.params)
         self.tables: dict[int, AmplitudeTable] = {}
@@ -137,10 +140,10 @@ class TableServer(Node):
                                 GetPaddleTrajectory.Request.RIGHT):
             response.message = f'side must be LEFT (1) or RIGHT (-1), got {request.side}'
             return response
-        feedback = request.feedback or 'nearest'
-        if feedback not in FEEDBACK_MODES:
-            response.message = (f'feedback must be one of {", ".join(FEEDBACK_MODES)}, got '
-                                f'{feedback!r}')
+        try:
+            feedback = Feedback.parse(request.feedback)
+        except FeedbackError as err:
+            response.message = str(err)
             return response
         index = self.ladder.index(request.amplitude)
         if index is None:
@@ -154,7 +157,7 @@ class TableServer(Node):
             return response
         try:
             entry = table.select(request.delta_phi, request.delta_phi_dot, request.side,
-                                 interpolate=feedback == 'interpolated')
+                                 interpolate=feedback.interpolates)
         except SelectionError as err:
             response.message = str(err)
             return response
@@ -169,6 +172,8 @@ class TableServer(Node):
         response.relaxed = entry.relaxed
         response.clamped = entry.clamped
         response.final_error_phi, response.final_error_phi_dot = entry.final_error
+        response.amplitude = table.amplitude
+        response.params_hash = table.params_hash
         return response
 
 

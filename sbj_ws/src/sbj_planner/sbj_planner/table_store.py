@@ -16,6 +16,7 @@ import zipfile
 import numpy as np
 
 from sbj_planner.errors import SelectionError, TableFileError
+from sbj_planner.ladder import AmplitudeLadder
 
 TABLE_FORMAT_VERSION = 2
 LEFT = 1
@@ -298,3 +299,24 @@ def load_table(path: Path, params_hash: str) -> AmplitudeTable:
             build_time_s=float(header.get('build_time_s', 0.0)), **arrays)
     except (TypeError, ValueError) as err:
         raise TableFileError(f'{path}: inconsistent table ({err}); {amp_hint}') from err
+
+
+class TableSet:
+    """The tables by amplitude, as the table server holds them (the offline table source)."""
+
+    def __init__(self, tables: dict[float, AmplitudeTable]) -> None:
+        if not tables:
+            raise ValueError('a table set needs at least one table')
+        self.ladder = AmplitudeLadder(tuple(sorted(tables)))
+        self._tables = [tables[a] for a in self.ladder.amplitudes]
+
+    def table(self, amplitude: float) -> AmplitudeTable:
+        """Return the table of an amplitude the ladder covers."""
+        index = self.ladder.index(amplitude)
+        if index is None:
+            raise SelectionError(self.ladder.why_not(amplitude))
+        return self._tables[index]
+
+    def nominal(self, amplitude: float) -> TableEntry:
+        """Return the nominal transition of an amplitude."""
+        return self.table(amplitude).nominal()

@@ -38,7 +38,7 @@ from sbj_model import (
 )
 
 from sbj_planner.errors import TableBuildError, TableFileError
-from sbj_planner.ladder import PAPER_AMPLITUDES_DEG
+from sbj_planner.ladder import PAPER_AMPLITUDES_DEG, SAME_AMPLITUDE_RAD
 from sbj_planner.table_store import (
     LEFT,
     RIGHT,
@@ -236,6 +236,11 @@ def load_or_none(directory: Path, params: ModelParams, amplitude_rad: float,
         table = load(path, params)
     except TableFileError as err:
         return None, str(err)
+    if abs(table.amplitude - amplitude_rad) >= SAME_AMPLITUDE_RAD:
+        return None, (f'{path}: holds the table of {math.degrees(table.amplitude):g} deg, not '
+                      f'{math.degrees(amplitude_rad):g} deg as its name says (copied under '
+                      'another name?); delete it and rebuild it with: ros2 run sbj_planner '
+                      f'build_tables --amplitudes-deg {math.degrees(amplitude_rad):g}')
     if settings is not None:
         wanted = settings.as_dict()
         built = {k: table.settings.get(k) for k in wanted}

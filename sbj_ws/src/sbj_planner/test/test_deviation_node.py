@@ -38,7 +38,7 @@ def test_deviation_node_answers_each_scheduled_impact(ros_context: Any, waiter: 
                                      amplitude=amplitude, impact_index=1))
     schedules.publish(ImpactSchedule(impact_time=to_time(1.875), side=ImpactSchedule.LEFT,
                                      amplitude=amplitude, impact_index=2))
-    waiter(lambda: len(node.pending) == 2, 10.0, spin, 'the schedules to arrive')
+    waiter(lambda: len(node.tracker.pending) == 2, 10.0, spin, 'the schedules to arrive')
     for k in range(0, 2000, 5):  # 200 Hz
         t = k * 1e-3
         states.publish(joint_state(t, measured * math.cos(omega * t),
@@ -54,3 +54,41 @@ def test_deviation_node_answers_each_scheduled_impact(ros_context: Any, waiter: 
     executor.shutdown()
     node.destroy_node()
     peer.destroy_node()
+
+
+def test_the_time_limits_take_effect_at_once(ros_context: Any) -> None:
+    from rclpy.parameter import Parameter
+    from sbj_interfaces.msg import ImpactSchedule
+    from sbj_planner.deviation import StateSample
+    from sbj_planner.deviation_node import DeviationNode
+    from sbj_ros.convert import joint_state, to_time
+
+    node = DeviationNode(context=ros_context)
+    try:
+        def feed(index: int, t_impact: float) -> None:
+            node.on_schedule(ImpactSchedule(impact_time=to_time(t_impact), side=1,
+                                            amplitude=math.radians(20.0), impact_index=index))
+            for k in range(int(t_impact * 200) - 4, int(t_impact * 200) + 12):
+                node.on_state(joint_state(k / 200, math.radians(20.0), 0.0, 0.1, 0.0))
+
+        feed(1, 1.0025)
+        assert (node.published, node.missed) == (1, 0)
+        # Samples 5 ms apart are now too far apart to interpolate: the next impact is missed.
+        assert node.set_parameters([Parameter('max_sample_gap_s', value=0.001)])[0].successful
+        assert node.tracker.max_gap_s == 0.001
+        feed(2, 2.0025)
+        assert (node.published, node.missed) == (1, 1)
+        assert node.set_parameters([Parameter('max_sample_gap_s', value=0.02),
+                                    Parameter('give_up_after_s', value=0.001)])[0].successful
+        assert node.tracker.give_up_after_s == 0.001
+        node.on_schedule(ImpactSchedule(impact_time=to_time(2.5), side=1,
+                                        amplitude=math.radians(20.0), impact_index=3))
+        node.tracker.add(StateSample(2.499, math.radians(20.0), 0.0), now=1002.499)
+        # The samples stop: by the clock (1000 s ahead of the stamps), the impact is given up
+        # 1 ms after it.
+        assert node.tracker.tick(1002.5009) == [] and node.tracker.pending
+        missed = node.tracker.tick(1002.5011)
+        assert [m.index for m in missed] == [3] and 'within 0.001 s' in missed[0].why
+        assert node.missed == 2 and not node.tracker.pending
+    finally:
+        node.destroy_node()

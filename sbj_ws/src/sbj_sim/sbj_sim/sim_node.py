@@ -21,7 +21,7 @@ from rclpy.parameter import Parameter
 from sbj_interfaces.msg import BallState as BallStateMsg
 from sbj_interfaces.msg import ImpactSchedule, PushEvent
 from sbj_interfaces.srv import ApplyPush
-from sbj_model import juggling_constants, load_params
+from sbj_model import ModelError, juggling_constants, load_params
 from sbj_model.trajectory import PaddleTrajectory, TrajectoryError
 from sbj_ros.convert import joint_state, to_seconds, to_time, trajectory_knots
 from sbj_ros.node_main import NAMESPACE, StartupError, run_node
@@ -32,6 +32,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from sbj_sim.ball import Phase, paddle_pose
+from sbj_sim.drop_in import BallDropIn
 from sbj_sim.plant import Plant, PlantConfig, PlantError, SensorConfig, plant_params
 
 MARKER_PERIOD_S = 1.0 / 30.0
@@ -99,8 +100,7 @@ class SimNode(Node):
         except PlantError as err:
             raise StartupError(str(err)) from err
         self.lock = threading.Lock()
-        self.pending_ball: tuple[float, int, float] | None = None  # sim time, side, amplitude
-        self.pending_impact = 0.0
+        self.drop_in = BallDropIn(self.ball_from_impact)
         self.stats = {'rejected_trajectories': 0, 'overruns': 0, 'pushes': 0}
         self.real_time_factor = 0.0
         self.t0 = self.get_clock().now().nanoseconds * 1e-9
@@ -145,7 +145,7 @@ class SimNode(Node):
                                           np.asarray(v))
             with self.lock:
                 if trajectory.begin_time_s < self.plant.t:
-                    trajectory = _from_now(trajectory, self.plant.t)
+                    trajectory = trajectory.from_time(self.plant.t)
                 self.plant.command(trajectory)
         except (TrajectoryError, ValueError) as err:
             self.refuse(f'paddle trajectory refused: {err}')
@@ -156,19 +156,25 @@ class SimNode(Node):
         self.get_logger().warning(reason, throttle_duration_sec=2.0)
 
     def on_schedule(self, msg: ImpactSchedule) -> None:
-        """Drop the ball in for the chosen impact, on its nominal flight."""
-        if not self.ball_on or msg.impact_index < self.ball_from_impact:
+        """Drop the ball in for the chosen impact, on its nominal flight (sbj_sim.drop_in)."""
+        if not self.ball_on:
+            return
+        if msg.side not in (ImpactSchedule.LEFT, ImpactSchedule.RIGHT):
+            self.get_logger().warning(f'impact schedule {msg.impact_index}: side {msg.side} is '
+                                      'not LEFT (1) or RIGHT (-1); ignored')
+            return
+        try:
+            flight = juggling_constants(self.planning, msg.amplitude).flight_time
+        except ModelError as err:
+            self.get_logger().warning(f'impact schedule {msg.impact_index}: amplitude '
+                                      f'{msg.amplitude} rad: {err}; ignored')
             return
         with self.lock:
             ball = self.plant.ball
-            if ball is not None and ball.phase is not Phase.DROPPED:
-                return
-            if self.pending_ball is not None:
-                return
-            impact_t = self.sim_time(to_seconds(msg.impact_time))
-            flight = juggling_constants(self.planning, msg.amplitude).flight_time
-            self.pending_ball = (impact_t - flight + 0.1, msg.side, msg.amplitude)
-            self.pending_impact = impact_t
+            self.drop_in.on_schedule(
+                msg.impact_index, self.sim_time(to_seconds(msg.impact_time)), msg.side,
+                msg.amplitude, flight, self.plant.t,
+                ball_in_play=ball is not None and ball.phase is not Phase.DROPPED)
 
     def on_push(self, request: ApplyPush.Request,
                 response: ApplyPush.Response) -> ApplyPush.Response:
@@ -212,7 +218,7 @@ class SimNode(Node):
         with self.lock:
             self.plant = Plant(self.true_params, self.plant_config,
                                initial_state=self.initial_state)
-            self.pending_ball = None
+            self.drop_in.pending = None
             self.t0 = self.get_clock().now().nanoseconds * 1e-9
         response.success = True
         response.message = 'reset to the start state'
@@ -225,11 +231,11 @@ class SimNode(Node):
                 self.ball_on = bool(parameter.value)
                 if not self.ball_on:
                     with self.lock:
-                        self.pending_ball = None
+                        self.drop_in.pending = None
                         self.plant.remove_ball()
                     self.get_logger().info('ball taken away')
                 else:
-                    self.ball_from_impact = 0
+                    self.drop_in.from_impact = 0
                     self.get_logger().info('ball comes back at the next nominal impact')
         return SetParametersResult(successful=True)
 
@@ -247,11 +253,11 @@ class SimNode(Node):
                 now = self.get_clock().now().nanoseconds * 1e-9
                 with self.lock:
                     target = self.sim_time(now)
-                    if self.pending_ball is not None and self.pending_ball[0] <= target:
-                        launch_t, side, amplitude = self.pending_ball
-                        self.pending_ball = None
-                        block_pre = self.plant.advance(max(self.plant.t, launch_t))
-                        self.plant.launch_ball(self.pending_impact, side, amplitude)
+                    release = self.drop_in.take_due(target)
+                    if release is not None:
+                        block_pre = self.plant.advance(max(self.plant.t, release.time))
+                        self.plant.launch_ball(release.impact_time, release.side,
+                                               release.amplitude)
                         self.publish_samples(block_pre, decimation)
                     block = self.plant.advance(max(self.plant.t, target))
                     plant_t = self.plant.t
@@ -348,18 +354,6 @@ class SimNode(Node):
         if self.physics.is_alive():
             self.physics.join(timeout=2.0)
         super().destroy_node()
-
-
-def _from_now(trajectory: PaddleTrajectory, now: float) -> PaddleTrajectory:
-    """Return the part of a trajectory from now on (a late arrival is still obeyed)."""
-    if trajectory.end_time_s <= now:
-        raise ValueError(f'it ended {now - trajectory.end_time_s:.3f} s ago')
-    rel = now - trajectory.start_time_s
-    keep = trajectory.t > rel
-    z, v, _ = trajectory.sample_many(np.array([now]))
-    t = np.concatenate([[0.0], trajectory.t[keep] - rel])
-    return PaddleTrajectory(now, t, np.concatenate([z, trajectory.positions[keep]]),
-                            np.concatenate([v, trajectory.velocities[keep]]))
 
 
 def _marker(index: int, ns: str, kind: int, stamp: object, rgb: tuple[float, float, float]

@@ -25,6 +25,7 @@ from sbj_planner.tables import (
 )
 
 from sbj_sim.closed_loop import FEEDBACK_MODES, LoopConfig, LoopResult, Push, TableSet, run
+from sbj_sim.latency import LatencyError, LatencyModel
 from sbj_sim.plant import PlantError, plant_params
 
 
@@ -121,7 +122,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--amplitude-step', type=parse_step, action='append', default=[],
                         metavar='T:DEG', help='at T s after the first impact, target DEG')
     parser.add_argument('--latency-ms', type=float, default=8.0,
-                        help='from a nominal impact to its new trajectory acting')
+                        help='from a nominal impact to its new trajectory acting (fixed)')
+    parser.add_argument('--latency', default=None, metavar='MODEL',
+                        help='latency model of the table answers instead of --latency-ms: '
+                        'fixed:MS, normal:MEAN_MS,STD_MS, lognormal:MEDIAN_MS,SIGMA or '
+                        'file:PATH (one latency [s] a line, as analyze writes latency_s.txt)')
+    parser.add_argument('--late-fraction', type=float, default=0.0,
+                        help='share of table answers that come 60 ms after their impact')
+    parser.add_argument('--lost-fraction', type=float, default=0.0,
+                        help='share of table answers that never come')
     parser.add_argument('--swing-up-from-deg', type=float, default=None,
                         help='start near rest at this amplitude and swing up with the paddle '
                         'alone, then juggle (beyond the paper)')
@@ -153,6 +162,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.identification_run is not None:
         return identification_main(args)
     try:
+        latency = LatencyModel.parse(args.latency or f'fixed:{args.latency_ms}',
+                                     late_fraction=args.late_fraction,
+                                     loss_fraction=args.lost_fraction)
+    except LatencyError as err:
+        parser.error(str(err))
+    try:
         planning = load_params(args.params)
         true_robot = plant_params(args.true_params or args.params, args.scale)
         amplitudes = needed_amplitudes(args.amplitude_deg,
@@ -160,7 +175,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         tables = load_tables(planning, amplitudes, args.table_dir, quiet=args.quiet)
         config = LoopConfig(
             amplitude_deg=args.amplitude_deg, duration_s=args.duration_s,
-            feedback=args.feedback, ball=args.ball, latency_s=args.latency_ms / 1000.0,
+            feedback=args.feedback, ball=args.ball, latency=latency,
             encoder_noise_deg=args.encoder_noise_deg, seed=args.seed,
             bias_gain=args.bias_gain, swing_up_from_deg=args.swing_up_from_deg,
             pushes=() if args.push_at_s is None else (Push(
@@ -219,6 +234,8 @@ def format_summary(result: LoopResult) -> str:
         else 'ball: off',
         f"relaxed entries used {s['relaxed_entries_used']}, clamped selections "
         f"{s['clamped_selections']}, paddle clamps {s['paddle_clamps']}",
+        f"latency {s['latency']}: {s['fallbacks']} fallbacks "
+        f"{s['fallback_reasons'] or ''}".rstrip(),
     ]
     if s.get('swing_up_time_s') is not None:
         lines.append(f"swing-up with the paddle: {s['swing_up_time_s']:.1f} s to the hand-over")

@@ -5,8 +5,8 @@ Each case runs `sbj_planner.swing_up.SwingUpController` (planning with the nomin
 2 deg to the juggling amplitude, feeding it the measured samples at the publish rate (encoder
 counts, optional angle noise) and commanding every plan it returns. With `--juggle N` the run
 goes on without stopping: the lead's start-up (`plan_approach` from the hand-over peak) and N
-half-swings of table juggling (`sbj_planner.tables`, the closed loop's pieces), a ball dropped
-in at the fourth impact.
+half-swings of table juggling through the graph's supervisor (sbj_sim.closed_loop.OfflineLoop),
+a ball dropped in as the simulator does (sbj_sim.drop_in, from the fourth impact).
 
 Usage: python -m sbj_sim.swing_up_study [-o out/swing_up.png] [--juggle 12]
 """
@@ -25,13 +25,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from sbj_model import ModelParams, juggling_constants, load_params, scaled, striking_acceleration
+from sbj_model import ModelParams, juggling_constants, load_params, scaled
 from sbj_model.trajectory import PaddleTrajectory
 from sbj_planner import tables as table_files
-from sbj_planner.alignment import plan_approach
-from sbj_planner.cycle import JugglingCycle, PaddlePlan
-from sbj_planner.cycle import transition_plan as entry_plan
-from sbj_planner.deviation import Pending, SampleWindow, StateSample
+from sbj_planner.cycle import PaddlePlan
+from sbj_planner.deviation import StateSample
 from sbj_planner.swing_up import (
     Handover,
     Strategy,
@@ -41,7 +39,7 @@ from sbj_planner.swing_up import (
 )
 
 from sbj_sim.ball import DropEvent, ImpactEvent
-from sbj_sim.closed_loop import TableSet
+from sbj_sim.closed_loop import LoopConfig, LoopError, OfflineLoop, TableSet, make_supervisor
 from sbj_sim.plant import (
     LIMIT_REASONS,
     Plant,
@@ -95,7 +93,7 @@ class StudySettings:
         max_time_s: a case that has not handed over by then fails [s].
         publish_rate_hz: the rate the controller sees samples at (the ROS graph's) [Hz].
         juggle_impacts: table-juggling half-swings after the hand-over (0: none).
-        ball: drop a ball in at the fourth impact when juggling.
+        ball: drop a ball in when juggling (from the fourth impact, as sim_node).
         latency_s: from a nominal impact to its new trajectory taking effect [s].
         servo_hz: None follows the limited setpoints exactly; a bandwidth [Hz] puts the
             plant's second-order servo (damping 0.9, no acceleration feedforward, so it lags)
@@ -350,61 +348,35 @@ def run_case(planning: ModelParams, case: Case, settings: StudySettings,
 
 def _juggle(plant: Plant, planning: ModelParams, tables: TableSet, handover: Handover,
             settings: StudySettings, recorder: _Recorder) -> JuggleResult:
-    """Hand over without stopping: approach from the final peak, then table juggling.
+    """Hand over without stopping: the graph's supervisor from the hand-over peak on.
 
-    The same pieces, in the same order, as `sbj_sim.closed_loop.run` after its alignment.
+    The offline loop's OfflineLoop and JugglingSupervisor, as `sbj_sim.closed_loop.run`
+    drives them after its own swing-up; only the swing-up before it is the study's.
     """
-    amplitude = math.radians(settings.target_deg)
+    config = LoopConfig(amplitude_deg=settings.target_deg, ball=settings.ball,
+                        latency_s=settings.latency_s, publish_rate_hz=settings.publish_rate_hz)
     clamps_before = plant.summary().clamps
-    window = SampleWindow(keep_s=2.0)
-    events: list[ImpactEvent | DropEvent] = []
-
-    def feed(block: SampleBlock) -> None:
-        for sample, _ in recorder.samples(block):
-            window.add(sample)
-        events.extend(e for e in block.ball_events
-                      if isinstance(e, ImpactEvent | DropEvent))
-
-    # The deviation node has been listening all along: give it the last two seconds.
-    recent = SampleBlock.concatenate([b for b in recorder.blocks if b.t.size
-                                      and b.t[-1] > plant.t - window.keep_s])
-    m = recent.measurements
-    for i in range(0, len(m), recorder.decimation):
-        window.add(StateSample(float(m.t[i]), float(m.phi[i]), float(m.phi_dot[i])))
-    cycle = JugglingCycle(params=planning, ladder=tables.ladder,
-                          constants_of=lambda a: juggling_constants(planning, a),
-                          nominal_of=tables.nominal, target_amplitude=amplitude)
-    approach = plan_approach(planning, amplitude, handover.peak, handover.peak_state)
-    impact = cycle.first_impact(approach.first_impact.time, approach.first_impact.side)
-    _command(plant, approach.paddle_plan(planning, plant.t))
-    u_strike = striking_acceleration(planning)
-    first_time = impact.time
-    delta_phi: list[float] = []
-    delta_phi_dot: list[float] = []
-    for _ in range(settings.juggle_impacts):
-        if settings.ball and impact.index == 4:
-            flight = juggling_constants(planning, impact.amplitude).flight_time
-            feed(plant.advance(max(plant.t, impact.time - flight + 0.1)))
-            plant.launch_ball(impact.time, impact.side, impact.amplitude)
-        feed(plant.advance(impact.time + settings.latency_s))
-        deviation = window.deviation(impact.time, impact.side, impact.amplitude,
-                                     max_gap_s=3.0 / settings.publish_rate_hz)
-        if isinstance(deviation, Pending):
-            raise RuntimeError(f'impact {impact.index}: no deviation ({deviation.value})')
-        request = cycle.request_for(impact, deviation)
-        entry = tables.table(request.amplitude).select(request.delta_phi,
-                                                       request.delta_phi_dot, request.side)
-        plan = cycle.plan(request, entry_plan(entry, cycle.transition_start(impact), u_strike))
-        _command(plant, plan.paddle)
-        delta_phi.append(math.degrees(deviation.delta_phi))
-        delta_phi_dot.append(math.degrees(deviation.delta_phi_dot))
-        impact = plan.next_impact
-    feed(plant.advance(impact.time))
+    supervisor = make_supervisor(planning, tables, config)
+    loop = OfflineLoop(plant, planning, tables, supervisor, config,
+                       on_block=recorder.blocks.append)
+    loop.carry_out(supervisor.hand_over(handover, plant.t))
+    first = supervisor.first_impact
+    if first is None:
+        raise LoopError('; '.join(e.text for e in loop.events) or 'no approach planned')
+    limit = plant.t + (settings.juggle_impacts + 4) * juggling_constants(
+        planning, first.amplitude).flight_time
+    while len(loop.planned) < settings.juggle_impacts and plant.t < limit:
+        loop.step()
+    last = loop.planned[-1][0].request.impact.time if loop.planned else first.time
+    while plant.t < last + juggling_constants(planning, first.amplitude).flight_time:
+        loop.step()
+    records = loop.records(math.inf)[:settings.juggle_impacts]
     return JuggleResult(
-        first_impact_time=first_time, delta_phi_deg=np.array(delta_phi),
-        delta_phi_dot_deg_s=np.array(delta_phi_dot),
-        ball_impacts=sum(isinstance(e, ImpactEvent) for e in events),
-        ball_drops=sum(isinstance(e, DropEvent) for e in events),
+        first_impact_time=first.time,
+        delta_phi_deg=np.degrees([r.delta_phi for r in records]),
+        delta_phi_dot_deg_s=np.degrees([r.delta_phi_dot for r in records]),
+        ball_impacts=sum(isinstance(e, ImpactEvent) for e in loop.ball_events),
+        ball_drops=sum(isinstance(e, DropEvent) for e in loop.ball_events),
         clamps=_clamps_between(clamps_before, plant.summary().clamps))
 
 

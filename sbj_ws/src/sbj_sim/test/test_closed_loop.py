@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 from sbj_model import load_params, scaled
-from sbj_sim.closed_loop import LoopConfig, Push, push_for_deviation, run
+from sbj_sim.closed_loop import LoopConfig, LoopError, Push, push_for_deviation, run
+from sbj_sim.latency import LatencyError, LatencyModel
 from sbj_sim.simulate import load_tables, main
 
 PARAMS = load_params()
@@ -21,11 +22,13 @@ def tables():
 
 @pytest.mark.parametrize('mismatch', [MISMATCH, REVERSED], ids=['paper', 'reversed'])
 def test_tracking_at_20_deg_with_a_mismatched_robot(tables, mismatch):
+    # The paper's V.A: 60 s at 20 deg (64 impacts), here on a +-5 % robot with encoder noise.
     result = run(PARAMS, scaled(PARAMS, **mismatch), tables,
-                 LoopConfig(duration_s=25.0, encoder_noise_deg=0.01, bias_gain=0.3))
+                 LoopConfig(duration_s=60.0, encoder_noise_deg=0.01, bias_gain=0.3))
     s = result.summary
-    assert s['impacts'] >= 26
-    assert s['drops'] == 0 and s['ball_impacts'] >= 20
+    assert s['impacts'] >= 63
+    assert s['drops'] == 0 and s['ball_impacts'] >= 55
+    assert s['fallbacks'] == 0 and s['modes'] == ['approach', 'juggling']
     assert s['delta_phi_std_deg'] <= 0.1
     assert s['delta_phi_dot_std_deg_s'] <= 1.2
     assert abs(s['delta_phi_dot_mean_deg_s']) <= 1.0
@@ -103,3 +106,53 @@ def test_online_replanning_answers_in_time_and_recovers_faster(tables):
     assert online.summary['online']['answers'] >= 20
     assert timing['deadline_missed'] + timing['failed'] <= 2
     assert online.summary['recovery_half_swings'][0] < table.summary['recovery_half_swings'][0]
+
+
+def test_late_and_lost_answers_fall_back_as_often_as_drawn_and_the_ball_stays_up(tables):
+    latency = LatencyModel('normal', value_s=0.008, spread_s=0.002, late_fraction=0.1,
+                           loss_fraction=0.05)
+    result = run(PARAMS, PARAMS, tables, LoopConfig(duration_s=60.0, latency=latency,
+                                                    encoder_noise_deg=0.01, seed=5))
+    s = result.summary
+    late, lost = s['table_answers_late'], s['table_answers_lost']
+    # Every late or lost draw falls back, and nothing else does. The deadline tick (every
+    # publish period, as the commander's timer) names an answer more than a tick late, and
+    # every lost one, 'missed its deadline'; one that comes between deadline and tick 'late'.
+    reasons = s['fallback_reasons']
+    assert set(reasons) <= {'table answer late', 'table answer missed its deadline'}
+    # The run may end with the last request still open (asked, neither answered nor due).
+    open_requests = s['table_requests'] - s['table_answers'] - s['fallbacks']
+    assert open_requests in (0, 1)
+    assert sum(reasons.values()) == s['fallbacks']
+    assert late + lost - open_requests <= s['fallbacks'] <= late + lost
+    assert reasons.get('table answer missed its deadline', 0) >= lost - open_requests
+    assert abs(late / s['table_requests'] - 0.1) <= 0.08
+    assert abs(lost / s['table_requests'] - 0.05) <= 0.06
+    nominal = [r for r in result.records if r.source == 'nominal']
+    assert len(nominal) == late + lost
+    assert s['drops'] == 0 and s['modes'] == ['approach', 'juggling']
+
+
+def test_latency_models_parse_and_refuse_with_the_forms_they_take(tmp_path):
+    assert LatencyModel.parse('fixed:8').value_s == pytest.approx(0.008)
+    normal = LatencyModel.parse('normal:6,1.5', late_fraction=0.2)
+    assert (normal.value_s, normal.spread_s, normal.late_fraction) == pytest.approx(
+        (0.006, 0.0015, 0.2))
+    measured = tmp_path / 'latency_s.txt'
+    measured.write_text('# impact to trajectory [s]\n0.011\n0.013\n\n0.020\n')
+    model = LatencyModel.parse(f'file:{measured}')
+    rng = __import__('numpy').random.default_rng(0)
+    assert {model.draw(rng) for _ in range(50)} == {0.011, 0.013, 0.020}
+    for bad in ('gauss:1', 'fixed:', 'normal:1', f'file:{tmp_path / "none.txt"}'):
+        with pytest.raises(LatencyError, match=r'fixed:MS|cannot read'):
+            LatencyModel.parse(bad)
+    measured.write_text('0.01\nfast\n')
+    with pytest.raises(LatencyError, match=r":2: 'fast' is not a latency"):
+        LatencyModel.parse(f'file:{measured}')
+    with pytest.raises(LatencyError, match='late_fraction'):
+        LatencyModel(late_fraction=1.5)
+
+
+def test_a_step_to_an_amplitude_without_a_table_is_refused_before_the_run(tables):
+    with pytest.raises(LoopError, match='no table for 23 deg; the tables cover 20, 25, 30'):
+        run(PARAMS, PARAMS, tables, LoopConfig(duration_s=5.0, amplitude_steps=((1.0, 23.0),)))

@@ -1,0 +1,92 @@
+"""The commander node in process: its parameters reach the supervisor at once, or say why not."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+import contextlib
+import math
+from typing import Any
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+@contextlib.contextmanager
+def commander(*params: str) -> Iterator[Any]:
+    """Yield a commander node built with these `-p name:=value` parameters."""
+    import rclpy
+    from rclpy.context import Context
+    from sbj_planner.commander_node import CommanderNode
+
+    args = ['--ros-args']
+    if not any(p.startswith('amplitudes_deg:=') for p in params):
+        args += ['-p', 'amplitudes_deg:=[20.0, 21.0]']
+    for param in params:
+        args += ['-p', param]
+    context = Context()
+    rclpy.init(context=context, args=args)
+    node = None
+    try:
+        node = CommanderNode(context=context)
+        yield node
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def set_param(node: Any, name: str, value: Any) -> Any:
+    from rclpy.parameter import Parameter
+
+    return node.set_parameters([Parameter(name, value=value)])[0]
+
+
+def test_dynamic_parameters_take_effect_at_once() -> None:
+    with commander() as node:
+        supervisor = node.supervisor
+        for name, value in (('answer_margin_s', 0.03), ('deviation_wait_s', 0.001)):
+            assert set_param(node, name, value).successful
+            assert getattr(supervisor, name) == value
+        assert set_param(node, 'amplitude_step_interval', 3).successful
+        assert supervisor.cycle.step_interval == 3
+        assert set_param(node, 'amplitude_step_rungs', 2).successful
+        assert supervisor.cycle.step_rungs == 2
+        assert set_param(node, 'bias_gain', 0.3).successful
+        assert supervisor.cycle.bias_gain == 0.3
+        assert set_param(node, 'amplitude_deg', 21.0).successful
+        assert supervisor.cycle.target_amplitude == pytest.approx(math.radians(21.0))
+        assert set_param(node, 'feedback', 'interpolated').successful
+        assert supervisor.feedback.value == 'interpolated'
+
+
+def test_refused_values_say_why_and_change_nothing() -> None:
+    with commander() as node:
+        supervisor = node.supervisor
+        result = set_param(node, 'amplitude_deg', 20.5)
+        assert not result.successful
+        assert result.reason == 'no table for 20.5 deg; the tables cover 20, 21 deg'
+        assert supervisor.cycle.target_amplitude == pytest.approx(math.radians(20.0))
+        result = set_param(node, 'feedback', 'bilinear')
+        assert not result.successful and 'nearest, interpolated, online' in result.reason
+        result = set_param(node, 'feedback', 'online')
+        assert not result.successful and 'restart the commander' in result.reason
+        assert supervisor.feedback.value == 'nearest'
+        supervisor.set_tables((math.radians(20.0),))
+        result = set_param(node, 'amplitude_deg', 21.0)
+        assert not result.successful and 'the tables cover 20 deg' in result.reason
+        for name in ('online_budget_s', 'state_timeout_s', 'swing_up_below_deg'):
+            assert not set_param(node, name, 0.1).successful
+
+
+@pytest.mark.parametrize(('param', 'message'), [
+    ('amplitudes_deg:=[]', 'amplitudes_deg is empty'),
+    ('feedback:=bilinear', "feedback must be one of nearest, interpolated, online, got "
+                           "'bilinear'"),
+])
+def test_bad_start_parameters_are_refused_with_a_sentence(param: str, message: str) -> None:
+    from sbj_ros.node_main import StartupError
+
+    with pytest.raises(StartupError) as err, commander(param):
+        pass
+    assert message in str(err.value)
