@@ -137,7 +137,7 @@ class CommanderNode(Node):
             'and the table asked (0: every online answer misses, for tests).',
             low=0.0, high=0.045, read_only=True).value
         state_timeout_s = declare(
-            self, 'state_timeout_s', 0.25,
+            self, 'state_timeout_s', 1.0,
             'No joint state for this long: the commander stops juggling (mode state_lost) and '
             'starts over from a peak when the state is back.', low=0.01, high=10.0,
             read_only=True).value

@@ -21,8 +21,8 @@ Outputs, returned by every input as a list, in the order to carry them out:
 Modes: WAITING for a peak of the measured swing; SWING_UP with the paddle alone when the
 peak is below `swing_up_below`; APPROACH from a peak to the first strike (sbj_planner.
 alignment); JUGGLING from the first measured impact on; STATE_LOST when no sample came for
-`state_timeout_s` (the paddle plan that runs ends at rest; a fresh sample starts over from
-WAITING).
+`state_timeout_s` (no new plan: the axis runs out the plan it has and its limiter brakes it
+to a hold; a fresh sample starts over from WAITING).
 
 Fallbacks, in order: an online solve that misses its deadline asks the table for its
 interpolated entry (`Feedback.table_mode`); a table answer that fails, does not fit the plan
@@ -175,7 +175,8 @@ class SupervisorConfig:
         deviation_wait_s: how long after a nominal impact its deviation may come.
         swing_up_below: a first peak below this amplitude is swung up first [rad]; 0: never.
         peak_min_amplitude: smaller turning points are noise, not peaks [rad].
-        state_timeout_s: no sample for this long: the state is lost.
+        state_timeout_s: no sample for this long: the state is lost (a shorter gap than a
+            half-swing costs at most a fallback for the deviation it hides).
         step_interval, step_rungs, bias_gain: the amplitude steps and the integral action of
             sbj_planner.cycle.JugglingCycle.
 
@@ -186,7 +187,7 @@ class SupervisorConfig:
     deviation_wait_s: float = 0.03
     swing_up_below: float = math.radians(18.0)
     peak_min_amplitude: float = math.radians(0.3)
-    state_timeout_s: float = 0.25
+    state_timeout_s: float = 1.0
     step_interval: int = 10
     step_rungs: int = 1
     bias_gain: float = 0.0
@@ -416,7 +417,8 @@ class JugglingSupervisor:
             self._forget_schedule()
             return self._set_mode(
                 Mode.STATE_LOST, f'no joint state for {now - self.last_sample_at:.2f} s; the '
-                'paddle finishes its plan and stops; juggling starts over when the state is back')
+                'paddle runs out its plan and is braked to a hold; juggling starts over when the '
+                'state is back')
         if self.mode not in (Mode.APPROACH, Mode.JUGGLING):
             return actions
         if self.pending is not None and now > self.pending.deadline:
