@@ -76,3 +76,80 @@ def test_executable_starts_and_stops_on_sigint(package: str, executable: str) ->
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def _start(package: str, executable: str, *params: str) -> subprocess.Popen[str]:
+    argv = [str(install_prefix(package) / 'lib' / package / executable)]
+    if params:
+        argv += ['--ros-args', *[a for p in params for a in ('-p', p)]]
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(('package', 'executable', 'param', 'message'), [
+    ('sbj_sim', 'sim_node', 'start_amplitude_deg:=40.0',
+     'parameter start_amplitude_deg: the value given is outside its range [0, 35]'),
+    ('sbj_sim', 'sim_node', 'physics_rate_hz:=abc',
+     'parameter physics_rate_hz: the value given is not an integer'),
+    ('sbj_planner', 'table_server', 'build_jobs:=0',
+     'parameter build_jobs: the value given is outside its range [1, 16]'),
+    ('sbj_planner', 'table_server', 'amplitudes_deg:=[]',
+     'parameter amplitudes_deg was given no value (an empty list?)'),
+    ('sbj_planner', 'commander_node', 'amplitudes_deg:=[]',
+     'parameter amplitudes_deg was given no value (an empty list?)'),
+    ('sbj_planner', 'commander_node', 'amplitude_deg:=20',
+     'parameter amplitude_deg: the value given is not a float (write 20.0, not 20)'),
+])
+def test_a_bad_start_parameter_is_refused_with_a_sentence(package: str, executable: str,
+                                                          param: str, message: str) -> None:
+    proc = _start(package, executable, param)
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1, output
+    assert f'[ERROR] cannot start: {message}' in output
+    assert 'Traceback' not in output
+
+
+GRAPH = [
+    ('sbj_sim', 'sim_node', ()),
+    ('sbj_driver', 'driver_node', ('emulate:=true',)),
+    ('sbj_planner', 'deviation_node', ()),
+    ('sbj_planner', 'table_server', ('amplitudes_deg:=[20.0]', 'build_missing:=false')),
+    ('sbj_planner', 'commander_node', ('amplitudes_deg:=[20.0]',)),
+]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_every_node_stops_cleanly_on_sigint_20_times() -> None:
+    """Start every executable, SIGINT each once it is up; 20 rounds: exit 0, no ERROR/FATAL."""
+    failures = []
+    for round_ in range(20):
+        procs = {name: _start(package, name, *params) for package, name, params in GRAPH}
+        outputs = {}
+        for name, proc in procs.items():
+            assert proc.stdout is not None
+            lines = []
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline:
+                line = proc.stdout.readline()
+                if not line:
+                    break
+                lines.append(line)
+                if ' up' in line:
+                    break
+            outputs[name] = lines
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for name, proc in procs.items():
+            try:
+                rest, _ = proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                rest, _ = proc.communicate()
+            text = ''.join(outputs[name]) + rest
+            bad = [line for line in text.splitlines() if '[ERROR]' in line or '[FATAL]' in line
+                   or 'Traceback' in line]
+            if proc.returncode != 0 or bad:
+                failures.append(f'round {round_}, {name}: exit {proc.returncode}\n{text}')
+    assert not failures, '\n'.join(failures)

@@ -98,15 +98,33 @@ class DirectNode:
         return found
 
     def call(self, srv_type: Any, name: str, request: Any,
-             timeout_s: float | None = None) -> Any:
-        """Call a service once its server is up; raise Ros2CliError on timeout or failure."""
+             timeout_s: float | None = None, *, resend_after_s: float | None = None) -> Any:
+        """Call a service once its server is up; raise Ros2CliError on timeout or failure.
+
+        resend_after_s (idempotent requests only: the parameter services) sends the request
+        again when no answer came that long: a fresh process's request or answer can be lost
+        while discovery is still matching the service's two topics, and then the call would
+        wait for ever (seen on a loaded machine: `param set` hung for 60 s, the node never saw
+        the request).
+        """
         client = self.node.create_client(srv_type, name)
         try:
             if not self.spin_until(client.service_is_ready, 5.0 + DISCOVERY_GRACE_S):
                 raise Ros2CliError('Wait for service timed out')
+            deadline = None if timeout_s is None else time.monotonic() + timeout_s
             future = client.call_async(request)
-            if not self.spin_until(future.done, timeout_s):
-                raise Ros2CliError(f"Timed out waiting for the response of '{name}'")
+            while True:
+                wait = resend_after_s
+                if deadline is not None:
+                    left = max(0.0, deadline - time.monotonic())
+                    wait = left if wait is None else min(wait, left)
+                if self.spin_until(future.done, wait):
+                    break
+                if resend_after_s is None or (deadline is not None
+                                              and time.monotonic() >= deadline):
+                    raise Ros2CliError(f"Timed out waiting for the response of '{name}'")
+                client.remove_pending_request(future)
+                future = client.call_async(request)
             if future.exception() is not None:
                 raise Ros2CliError(
                     f"Exception while calling service of node '{name}': {future.exception()}")

@@ -166,6 +166,14 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     sub.add_argument('parameter_names', nargs='+', help='Names of the parameters')
 
 
+#: The parameter services are idempotent: a request unanswered this long is sent again.
+RESEND_AFTER_S = 2.0
+
+
+def _call(dn: DirectNode, srv_type: Any, name: str, request: Any) -> Any:
+    return dn.call(srv_type, name, request, resend_after_s=RESEND_AFTER_S)
+
+
 def _node_or_error(dn: DirectNode, args: argparse.Namespace) -> str | None:
     name = absolute_name(args.node_name)
     return name if dn.wait_for_node(name, args.timeout, args.include_hidden_nodes) else None
@@ -187,12 +195,12 @@ def list_main(args: argparse.Namespace) -> int | str:
         pattern = re.compile(args.filter_regex) if args.filter_regex else None
         for node_name in nodes:
             request = ListParameters.Request(prefixes=args.param_prefixes)
-            names = sorted(dn.call(ListParameters, f'{node_name}/list_parameters',
+            names = sorted(_call(dn, ListParameters, f'{node_name}/list_parameters',
                                    request).result.names)
             names = [n for n in names if pattern is None or pattern.match(n)]
             types: dict[str, str] = {}
             if args.param_type:
-                response = dn.call(GetParameterTypes, f'{node_name}/get_parameter_types',
+                response = _call(dn, GetParameterTypes, f'{node_name}/get_parameter_types',
                                    GetParameterTypes.Request(names=names))
                 types = {n: TYPE_NAMES.get(t, 'not set')
                          for n, t in zip(names, response.types, strict=True)}
@@ -209,7 +217,7 @@ def get_main(args: argparse.Namespace) -> int | str:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
-        response = dn.call(GetParameters, f'{node_name}/get_parameters',
+        response = _call(dn, GetParameters, f'{node_name}/get_parameters',
                            GetParameters.Request(names=[args.parameter_name]))
     if not response.values:
         return 'Parameter not set'
@@ -224,7 +232,7 @@ def set_main(args: argparse.Namespace) -> int | str:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
-        response = dn.call(SetParameters, f'{node_name}/set_parameters',
+        response = _call(dn, SetParameters, f'{node_name}/set_parameters',
                            SetParameters.Request(parameters=[parameter]))
     text, ok = set_result_line(response.results[0])
     print(text, file=sys.stdout if ok else sys.stderr)
@@ -237,9 +245,9 @@ def dump_main(args: argparse.Namespace) -> int | str:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
-        names = sorted(dn.call(ListParameters, f'{node_name}/list_parameters',
+        names = sorted(_call(dn, ListParameters, f'{node_name}/list_parameters',
                                ListParameters.Request()).result.names)
-        values = dn.call(GetParameters, f'{node_name}/get_parameters',
+        values = _call(dn, GetParameters, f'{node_name}/get_parameters',
                          GetParameters.Request(names=names)).values
     print(dump_text(node_name, {n: python_value(v) for n, v in zip(names, values, strict=True)}))
     return 0
@@ -253,7 +261,7 @@ def load_main(args: argparse.Namespace) -> int | str:
             return 'Node not found'
         parameters = list(parameter_dict_from_yaml_file(
             args.parameter_file, use_wildcard=not args.no_use_wildcard).values())
-        response = dn.call(SetParameters, f'{node_name}/set_parameters',
+        response = _call(dn, SetParameters, f'{node_name}/set_parameters',
                            SetParameters.Request(parameters=parameters))
     for parameter, result in zip(parameters, response.results, strict=True):
         text, ok = set_result_line(result, parameter.name)
@@ -267,7 +275,7 @@ def describe_main(args: argparse.Namespace) -> int | str:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
-        response = dn.call(DescribeParameters, f'{node_name}/describe_parameters',
+        response = _call(dn, DescribeParameters, f'{node_name}/describe_parameters',
                            DescribeParameters.Request(names=args.parameter_names))
     for descriptor in response.descriptors:
         print('\n'.join(describe_lines(descriptor)))

@@ -261,7 +261,7 @@ def write_juggling_bag(path: str | Path, *, n_impacts: int = 48, rate_hz: float 
             header=m.header(impact.time + tau), joint_names=[PADDLE_JOINT], points=points)))
         if i in fallbacks_at:
             fallbacks += 1
-            reasons.append(f'table answer {2.0 + i / 10:.1f} ms late')
+            reasons.append(f'table answer late: {2.0 + i / 10:.1f} ms late')
         target = amplitudes[-1] if step_to_deg is not None and i >= step_at - 4 else amplitudes[0]
         if active_step_time is None and i + 1 < n_impacts and amplitudes[i + 1] != amplitudes[0]:
             active_step_time = arrival
@@ -270,7 +270,8 @@ def write_juggling_bag(path: str | Path, *, n_impacts: int = 48, rate_hz: float 
             header=m.header(arrival + 0.0005), mode='juggling', feedback='nearest',
             active_amplitude_deg=math.degrees(next_amplitude),
             target_amplitude_deg=math.degrees(target), impact_count=i + 1,
-            fallbacks=fallbacks, last_fallback_reason=reasons[-1] if reasons else '')))
+            fallbacks=fallbacks, last_fallback_reason=reasons[-1] if reasons else '',
+            table_answers=i + 1 - fallbacks, online_answers=0, online_misses=0)))
 
     drop_time = drop_impacts = None
     ball_t = np.arange(start, end, 0.02)

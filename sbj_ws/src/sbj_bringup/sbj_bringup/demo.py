@@ -28,6 +28,15 @@ from sbj_bringup.supervisor import Supervisor
 PAPER_AMPLITUDES_DEG = (20, 21, 22, 23, 24, 25, 26, 27, 28, 28.5, 29, 29.5, 30)
 PUSH_DEVIATION = (math.radians(3.9), math.radians(-53.5))
 PUSH_LEAD_S = 0.1
+#: The push request is sent at least this long before the push acts [s]; an impact closer than
+#: that is skipped for the one a half-swing later.
+PUSH_REQUEST_LEAD_S = 0.3
+#: Pushes tried (each at a later impact) before the step counts as not done.
+PUSH_ATTEMPTS = 3
+
+
+class StepError(RuntimeError):
+    """A step of the main job did not happen; the message names it and says why."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +47,7 @@ class Scenario:
     peak_amplitude_deg: float = 25.0
     hold_s: float = 10.0
     recovery_s: float = 30.0
+    push_request_lead_s: float = PUSH_REQUEST_LEAD_S
 
     @property
     def amplitudes_deg(self) -> list[float]:
@@ -135,6 +145,14 @@ class Demo:
         self.supervisor = Supervisor(out / 'logs', env=dict(os.environ))
         self.probe: GraphProbe | None = None
         self.stop_requested = False
+        #: Every step attempted: (name, happened, detail), for the report and the exit code.
+        self.steps: list[tuple[str, bool, str]] = []
+
+    def step(self, name: str, happened: bool, detail: str) -> None:
+        """Record a step; one that did not happen stops the demo with its name."""
+        self.steps.append((name, happened, detail))
+        if not happened:
+            raise StepError(f'step "{name}" did not happen: {detail}')
 
     def say(self, text: str) -> None:
         """Print a progress line."""
@@ -214,13 +232,19 @@ class Demo:
                   lambda: self.status() is not None and self.status().mode == 'juggling')
         self.say(f'juggling at 20 deg for {self.scenario.juggle_s:.0f} s')
         self.sleep(self.scenario.juggle_s)
+        self.step('juggle at 20 deg', True, f'{self.status().impact_count} impacts')
         peak = self.scenario.peak_amplitude_deg
         for target in (peak, 20.0):
-            self.run_verb('param', 'set', '/sbj/commander', 'amplitude_deg', f'{target:.1f}')
+            answer = self.run_verb('param', 'set', '/sbj/commander', 'amplitude_deg',
+                                   f'{target:.1f}')
+            if answer != 'Set parameter successful':
+                self.step(f'step to {target:g} deg', False, answer)
             self.wait(f'the active amplitude to reach {target:g} deg', 400.0,
                       lambda t=target: abs(self.status().active_amplitude_deg - t) < 1e-6)
             self.say(f'at {target:g} deg after {self.status().impact_count} impacts, '
                      f'{self.status().fallbacks} fallbacks')
+            self.step(f'step to {target:g} deg', True,
+                      f'reached at impact {self.status().impact_count}')
             self.sleep(self.scenario.hold_s)
 
     def push(self) -> None:
@@ -230,30 +254,50 @@ class Demo:
         makes there the deviation the paper measured; the request says when to act, so its
         own latency does not matter.
         """
-        self.run_verb('param', 'set', '/sbj/sim', 'ball', 'false')
+        answer = self.run_verb('param', 'set', '/sbj/sim', 'ball', 'false')
+        self.step('take the ball away', answer == 'Set parameter successful', answer)
         self.sleep(3.0)
         assert self.probe is not None
         self.wait('the push service', 10.0, self.probe.push_client.service_is_ready)
-        # Wait for a fresh schedule, so the impact it names is most of a half-swing ahead.
-        with self.probe.lock:
-            seen = self.probe.schedule.impact_index
-        self.wait('the next schedule', 5.0,
-                  lambda: self.probe.schedule.impact_index != seen)  # type: ignore[union-attr]
-        with self.probe.lock:
-            schedule = self.probe.schedule
         from sbj_model import juggling_constants, load_params
         from sbj_ros.convert import to_seconds
         from sbj_sim.closed_loop import push_for_deviation
 
-        impact_t = to_seconds(schedule.impact_time)
-        period = juggling_constants(load_params(), schedule.amplitude).period
-        dphi, dphid = push_for_deviation(period, PUSH_LEAD_S, *PUSH_DEVIATION)
-        side = schedule.side
-        answer = self.probe.push(side * dphi, side * dphid, impact_t - PUSH_LEAD_S)
-        self.say(f'push for a deviation of (3.9 deg, -53.5 deg/s) at the impact '
-                 f'{schedule.impact_index}: {answer}; {self.scenario.recovery_s:.0f} s to '
-                 'recover')
-        self.sleep(self.scenario.recovery_s)
+        params = load_params()
+        refusals = []
+        for _ in range(PUSH_ATTEMPTS):
+            # A fresh schedule names an impact most of a half-swing ahead; one too close for
+            # the request to arrive in time gives way to the impact after it.
+            with self.probe.lock:
+                seen = self.probe.schedule.impact_index
+            self.wait('the next schedule', 5.0,
+                      lambda s=seen: self.probe.schedule.impact_index != s)  # type: ignore
+            with self.probe.lock:
+                schedule = self.probe.schedule
+            constants = juggling_constants(params, schedule.amplitude)
+            impact_t, side, index = to_seconds(schedule.impact_time), schedule.side, \
+                schedule.impact_index
+            # The earliest of the last, this and the next impact whose push acts at least the
+            # request lead after now (a negative lead picks one whose push time is past).
+            now = self.probe.now_s()
+            for k in (-1, 0, 1):
+                t_k = impact_t + k * constants.flight_time
+                if t_k - PUSH_LEAD_S - now >= self.scenario.push_request_lead_s:
+                    impact_t, side, index = t_k, side * (-1) ** abs(k), index + k
+                    break
+            else:
+                impact_t, side, index = impact_t + constants.flight_time, -side, index + 1
+            dphi, dphid = push_for_deviation(constants.period, PUSH_LEAD_S, *PUSH_DEVIATION)
+            lead = impact_t - PUSH_LEAD_S - self.probe.now_s()
+            answer = self.probe.push(side * dphi, side * dphid, impact_t - PUSH_LEAD_S)
+            self.say(f'push for a deviation of (3.9 deg, -53.5 deg/s) at the impact {index} '
+                     f'(requested {lead:.2f} s ahead): {answer}')
+            if not answer.startswith(('refused', 'no answer')):
+                self.step('push (V.C)', True, f'at impact {index}: {answer}')
+                self.sleep(self.scenario.recovery_s)
+                return
+            refusals.append(answer)
+        self.step('push (V.C)', False, f'{PUSH_ATTEMPTS} attempts: ' + '; '.join(refusals))
 
     def stop_graph(self) -> dict[str, int]:
         """Stop the nodes, then the recorder (so it records to the end), in order."""
@@ -270,6 +314,20 @@ class Demo:
         self.say('stopped: ' + ', '.join(f'{n} exit {c}' for n, c in codes.items()))
         return codes
 
+    def report_steps(self, analysis: int) -> None:
+        """Print every step attempted and whether it happened; write steps.json."""
+        self.steps.append(('analyse the bag', analysis == 0, f'exit {analysis}'))
+        lines = [f'  {"done" if ok else "NOT DONE":8s} {name}: {detail}'
+                 for name, ok, detail in self.steps]
+        self.say('steps:\n' + '\n'.join(lines))
+        import json
+
+        path = self.out / 'steps.json'
+        tmp = path.with_suffix('.json.tmp')
+        tmp.write_text(json.dumps([{'step': n, 'happened': ok, 'detail': d}
+                                   for n, ok, d in self.steps], indent=2) + '\n')
+        tmp.replace(path)
+
     def analyse(self) -> int:
         """Analyse the bag and print the report."""
         self.say('analysing the bag')
@@ -284,15 +342,35 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='output folder (default: out/demo_<timestamp>)')
     parser.add_argument('--full', action='store_true',
                         help="the paper's V.B: step to 30 deg and back (default 25 deg)")
-    parser.add_argument('--juggle-s', type=float, default=60.0)
+    parser.add_argument('--juggle-s', type=float, default=60.0,
+                        help='juggling at 20 deg before the amplitude steps [s]')
+    parser.add_argument('--peak-amplitude-deg', type=float, default=None,
+                        help='the amplitude to step to and back (default 25, --full 30)')
+    parser.add_argument('--hold-s', type=float, default=10.0,
+                        help='time at each amplitude after a step [s]')
+    parser.add_argument('--recovery-s', type=float, default=30.0,
+                        help='time after the push to recover [s]')
+    parser.add_argument('--push-request-lead-s', type=float, default=PUSH_REQUEST_LEAD_S,
+                        help='send the push request at least this long before it acts [s]; '
+                        'negative: it may act that long in the past, which the simulator '
+                        'refuses (how the tests make the push impossible)')
     args = parser.parse_args(argv)
+    peak = args.peak_amplitude_deg or (30.0 if args.full else 25.0)
+    if peak not in PAPER_AMPLITUDES_DEG or peak <= 20.0:
+        parser.error(f'--peak-amplitude-deg must be one of the table amplitudes above 20 deg '
+                     f'({", ".join(f"{a:g}" for a in PAPER_AMPLITUDES_DEG[1:])}), got {peak:g}')
+    for name in ('juggle_s', 'hold_s', 'recovery_s'):
+        if not (math.isfinite(getattr(args, name)) and getattr(args, name) >= 0.0):
+            parser.error(f'--{name.replace("_", "-")} must be a finite time >= 0')
     out = args.out or Path('out') / datetime.now().strftime('demo_%Y%m%d_%H%M%S')
     if out.exists() and any(out.iterdir()):
         print(f'demo: output folder {out} exists and is not empty; choose another with --out',
               file=sys.stderr)
         return 1
     out.mkdir(parents=True, exist_ok=True)
-    scenario = Scenario(juggle_s=args.juggle_s, peak_amplitude_deg=30.0 if args.full else 25.0)
+    scenario = Scenario(juggle_s=args.juggle_s, peak_amplitude_deg=peak, hold_s=args.hold_s,
+                        recovery_s=args.recovery_s,
+                        push_request_lead_s=args.push_request_lead_s)
     demo = Demo(out.resolve(), scenario)
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -319,5 +397,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'demo: these processes did not exit cleanly: {bad} (logs in {out / "logs"})',
               file=sys.stderr)
     analysis = demo.analyse() if (out / 'bag').exists() else 1
+    demo.report_steps(analysis)
     demo.say(f'done in {time.monotonic() - started:.0f} s; everything is in {out}')
+    if failed:
+        print(f'demo: FAILED: {failed}', file=sys.stderr)
     return 1 if failed or bad or analysis != 0 else 0

@@ -59,7 +59,8 @@ def test_tracking_stays_within_the_following_error(rig: Any, cosine: Any) -> Non
     assert rig.emulator.drive.error_code == 0
     assert rig.controller.state is DriverState.ENABLED
     stats = rig.controller.limiter_stats  # 'stale' counts the hold after the end
-    assert stats['position'] == stats['velocity'] == stats['acceleration'] == 0
+    assert stats['position'] == stats['velocity'] == stats['acceleration'] == 0, (
+        stats, rig.controller.counters())
     # The measurements follow too (stamped with the SYNC time).
     late = [s for s in rig.samples if start + 0.05 < s.stamp_s < trajectory.end_time_s]
     assert late and max(abs(s.z_p - trajectory.sample(s.stamp_s).position) for s in late) \

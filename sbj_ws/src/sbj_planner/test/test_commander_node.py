@@ -80,7 +80,7 @@ def test_refused_values_say_why_and_change_nothing() -> None:
 
 
 @pytest.mark.parametrize(('param', 'message'), [
-    ('amplitudes_deg:=[]', 'amplitudes_deg is empty'),
+    ('amplitudes_deg:=[]', 'parameter amplitudes_deg was given no value (an empty list?)'),
     ('feedback:=bilinear', "feedback must be one of nearest, interpolated, online, got "
                            "'bilinear'"),
 ])

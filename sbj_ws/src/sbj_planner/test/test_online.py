@@ -209,7 +209,7 @@ def test_bad_requests_are_refused(planner: OnlinePlanner, args: tuple, message: 
 
 @pytest.mark.parametrize(('kwargs', 'message'), [
     ({'amplitudes_rad': []}, 'at least one'),
-    ({'budget_s': 0.0}, 'budget_s'),
+    ({'budget_s': -0.001}, 'budget_s'),
     ({'solver': 'snopt'}, 'unknown solver'),
     ({'max_iter': 5}, 'max_iter'),
 ])

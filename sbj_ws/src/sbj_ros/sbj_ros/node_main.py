@@ -20,7 +20,9 @@ class StartupError(Exception):
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node, spin it until SIGINT/SIGTERM or an external shutdown, clean up.
 
-    A node that cannot start (bad parameter file, bad value) prints why and exits 1.
+    A node that cannot start (bad parameter file, bad value) prints why and exits 1; a node
+    that stops itself for a failure (it sets `exit_code` and shuts its context down) exits
+    with that code.
     """
     rclpy.init(args=args)
     node: Node | None = None
@@ -37,4 +39,4 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return int(getattr(node, 'exit_code', 0))

@@ -8,8 +8,11 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from sbj_ros.node_main import StartupError
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -61,4 +64,36 @@ def declare(
             descriptor.floating_point_range = [
                 FloatingPointRange(from_value=float(low), to_value=float(high), step=float(step))
             ]
-    return node.declare_parameter(name, default, descriptor)
+    try:
+        parameter = node.declare_parameter(name, default, descriptor)
+    except InvalidParameterValueException:
+        where = '' if low is None else f' [{low:g}, {high:g}]'
+        raise StartupError(f'parameter {name}: the value given is outside its range{where} '
+                           f'({description}); give one inside it') from None
+    except InvalidParameterTypeException:
+        raise StartupError(f'parameter {name}: the value given is not {_type_name(default)} '
+                           f'({description}); for example -p '
+                           f'{name}:={_example(default)}') from None
+    if parameter.value is None:
+        raise StartupError(f'parameter {name} was given no value (an empty list?): '
+                           f'{description}; for example -p "{name}:={_example(default)}"')
+    return parameter
+
+
+def _type_name(default: Value) -> str:
+    if isinstance(default, list):
+        return 'a list of strings' if default and isinstance(default[0], str) \
+            else 'a list of floats (write 20.0, not 20)'
+    return {bool: 'true or false', int: 'an integer', float: 'a float (write 20.0, not 20)',
+            str: 'a string'}[type(default)]
+
+
+def _example(default: Value) -> str:
+    if isinstance(default, list):
+        return '[' + ', '.join(repr(v) if isinstance(v, str) else f'{float(v)!r}'
+                               for v in default[:2]) + ']'
+    if isinstance(default, bool):
+        return 'true' if default else 'false'
+    if isinstance(default, float):
+        return repr(float(default))
+    return str(default)

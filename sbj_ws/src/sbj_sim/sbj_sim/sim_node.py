@@ -119,6 +119,8 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.create_timer(1.0, self.publish_diagnostics)
         self.running = True
+        self.physics_error: str | None = None
+        self.exit_code = 0
         self.physics = threading.Thread(target=self.physics_loop, name='physics', daemon=True)
         self.physics.start()
         self.get_logger().info(
@@ -283,7 +285,20 @@ class SimNode(Node):
                     self.stats['overruns'] += 1
                     next_tick = time.monotonic()
         except Exception as err:  # the thread must say why it stopped
-            self.get_logger().fatal(f'physics stopped: {type(err).__name__}: {err}')
+            if not self.running or not self.context.ok():
+                return  # a normal stop: the context went down under the last publish
+            self.fail(f'physics stopped: {type(err).__name__}: {err}')
+
+    def fail(self, why: str) -> None:
+        """Say on the log and /diagnostics that the physics stopped; stop the node (exit 1)."""
+        self.physics_error = why
+        self.exit_code = 1
+        self.get_logger().fatal(f'{why}; the simulator stops (restart it)')
+        try:
+            self.publish_diagnostics()
+        except Exception:
+            pass
+        self.context.try_shutdown()
 
     def publish_samples(self, block: object, decimation: int) -> None:
         """Publish every decimation-th sensor sample of a block, ending with its newest one.
@@ -341,7 +356,10 @@ class SimNode(Node):
                   'ball_drops': str(summary.ball_drops),
                   **{k: str(v) for k, v in self.stats.items()}}
         level = DiagnosticStatus.OK if self.stats['overruns'] == 0 else DiagnosticStatus.WARN
-        status = DiagnosticStatus(level=level, name='sbj/sim', message='physics running',
+        message = 'physics running'
+        if self.physics_error is not None:
+            level, message = DiagnosticStatus.ERROR, self.physics_error
+        status = DiagnosticStatus(level=level, name='sbj/sim', message=message,
                                   hardware_id='sim',
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
