@@ -7,6 +7,7 @@ messages. Simulated time t maps to ROS time t0 + t, with t0 the node clock at st
 from __future__ import annotations
 
 from collections.abc import Sequence
+import contextlib
 import math
 import threading
 import time
@@ -294,10 +295,9 @@ class SimNode(Node):
         self.physics_error = why
         self.exit_code = 1
         self.get_logger().fatal(f'{why}; the simulator stops (restart it)')
-        try:
+        # The context may be going down already: the diagnostics are then lost, not the stop.
+        with contextlib.suppress(Exception):
             self.publish_diagnostics()
-        except Exception:
-            pass
         self.context.try_shutdown()
 
     def publish_samples(self, block: object, decimation: int) -> None:
