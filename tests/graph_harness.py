@@ -65,14 +65,14 @@ class Graph:
         return (self.log_dir / f'{name}.log').read_text(errors='replace')
 
 
-def start_planner(graph: Graph, amplitudes_deg: Sequence[float]) -> None:
+def start_planner(graph: Graph, amplitudes_deg: Sequence[float], *commander_args: str) -> None:
     """Start the table server (tables prebuilt), the deviation node and the commander."""
     amplitudes = '[' + ', '.join(f'{a:.1f}' for a in amplitudes_deg) + ']'
     graph.start('tables', 'sbj_planner', 'table_server', '-p', f'amplitudes_deg:={amplitudes}',
                 '-p', 'build_missing:=false')
     graph.start('deviation', 'sbj_planner', 'deviation_node')
     graph.start('commander', 'sbj_planner', 'commander_node', '-p',
-                f'amplitudes_deg:={amplitudes}')
+                f'amplitudes_deg:={amplitudes}', *commander_args)
 
 
 class Observer:

@@ -92,12 +92,7 @@ def test_an_online_miss_is_answered_by_the_table_not_the_nominal_motion(
         tmp_path: Path) -> None:
     build_tables([20.0])
     with observed_graph(tmp_path) as (graph, observer):
-        graph.start('tables', 'sbj_planner', 'table_server', '-p', 'amplitudes_deg:=[20.0]',
-                    '-p', 'build_missing:=false')
-        graph.start('deviation', 'sbj_planner', 'deviation_node')
-        graph.start('commander', 'sbj_planner', 'commander_node', '-p',
-                    'amplitudes_deg:=[20.0]', '-p', 'feedback:=online', '-p',
-                    'online_budget_s:=0.0')
+        start_planner(graph, [20.0], '-p', 'feedback:=online', '-p', 'online_budget_s:=0.0')
         graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'encoder_noise_deg:=0.01')
         observer.wait_for(lambda: observer.status() is not None
                           and observer.status().impact_count >= 12, 150.0,

@@ -48,6 +48,21 @@ def test_model_imports_no_rclpy() -> None:
     assert result.returncode == 0, f'sbj_model pulls in ROS modules: {result.stdout}'
 
 
+def _until_up(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> list[str]:
+    """Read a node's output until its start-up line ('... up'); return the lines read."""
+    assert proc.stdout is not None
+    lines = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if ' up' in line:
+            break
+    return lines
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize(('package', 'executable'), EXECUTABLES)
 def test_executable_starts_and_stops_on_sigint(package: str, executable: str) -> None:
@@ -58,17 +73,7 @@ def test_executable_starts_and_stops_on_sigint(package: str, executable: str) ->
         argv += ['--ros-args', '-p', 'emulate:=true']
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        # Ready when it logs its start-up line; a dead process fails at once.
-        deadline = time.monotonic() + 60.0
-        assert proc.stdout is not None
-        lines = []
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if ' up' in line:
-                break
+        lines = _until_up(proc)
         assert proc.poll() is None, f'{executable} died at start:\n{"".join(lines)}'
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0, ''.join(lines) + proc.stdout.read()
@@ -125,19 +130,7 @@ def test_every_node_stops_cleanly_on_sigint_20_times() -> None:
     failures = []
     for round_ in range(20):
         procs = {name: _start(package, name, *params) for package, name, params in GRAPH}
-        outputs = {}
-        for name, proc in procs.items():
-            assert proc.stdout is not None
-            lines = []
-            deadline = time.monotonic() + 60.0
-            while time.monotonic() < deadline:
-                line = proc.stdout.readline()
-                if not line:
-                    break
-                lines.append(line)
-                if ' up' in line:
-                    break
-            outputs[name] = lines
+        outputs = {name: _until_up(proc) for name, proc in procs.items()}
         for proc in procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)

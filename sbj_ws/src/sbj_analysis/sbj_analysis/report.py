@@ -207,4 +207,8 @@ def write_report(out: Path, report: Mapping[str, Any]) -> tuple[Path, Path, str]
     markdown = render_markdown(data)
     json_path = write_atomic(out / 'report.json', json.dumps(data, indent=2) + '\n')
     md_path = write_atomic(out / 'report.md', markdown)
+    latencies = data.get('service', {}).get('latencies', [])
+    # One latency a line: the offline loop replays them (simulate --latency file:PATH).
+    write_atomic(out / 'latency_s.txt', '# nominal impact to the arrival of the next '
+                 'paddle trajectory [s]\n' + ''.join(f'{x["latency"]!r}\n' for x in latencies))
     return json_path, md_path, markdown

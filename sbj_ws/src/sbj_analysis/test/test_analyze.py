@@ -140,3 +140,12 @@ def test_reports_and_plots_are_written(analysed: Any) -> None:
         assert (out / name).stat().st_size > 1000
     assert (out / 'animation.gif').read_bytes()[:6] == b'GIF89a'
     assert not list(out.glob('.*.tmp'))
+
+
+def test_the_latencies_are_written_for_the_offline_loop(analysed: Any) -> None:
+    _, report, out, _ = analysed
+    lines = (out / 'latency_s.txt').read_text().splitlines()
+    assert lines[0].startswith('# ')
+    values = [float(line) for line in lines[1:]]
+    assert values == pytest.approx([x['latency'] for x in report['service']['latencies']])
+    assert values and all(0.0 < v < 0.05 for v in values)
