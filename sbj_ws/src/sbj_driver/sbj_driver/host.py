@@ -223,6 +223,7 @@ def _child_main(config: DriverConfig, emulation: EmulationSettings | None,
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     terminate = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: terminate.set())
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked by the parent
     logging.basicConfig(level=logging.WARNING,
                         format='[sbj-can-cycle] %(levelname)s %(name)s: %(message)s')
     outbox = _Outbox(data)
@@ -341,6 +342,7 @@ class ProcessHost:
         self.info: dict[str, Any] = {}
         self._status: DriverStatus | None = None
         self._final: FinalReport | None = None
+        self._stopping = False
         self._gone = threading.Event()
 
     @property
@@ -364,7 +366,14 @@ class ProcessHost:
             target=_child_main, name='sbj-can-cycle', daemon=True,
             args=(self.config, self.emulation, commands_child, data_child, self._priority,
                   self._on_ball is not None, self._keep_all))
-        self._process.start()
+        # Ctrl-C reaches the whole process group; the child ignores SIGINT once it runs, but
+        # one arriving while it still starts up would kill it. Blocked here, the signal stays
+        # blocked across the spawn until the child has set its own handlers.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self._process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         commands_child.close()
         data_child.close()
         self._commands, self._data = commands, data
@@ -399,7 +408,10 @@ class ProcessHost:
             self._gone.set()
             for event, _ in list(self._pending.values()):
                 event.set()
-            if self._ready.is_set() and self._final is None and self._on_event is not None:
+            # After a stop request the child ends by design: the reply (read above) may reach
+            # stop() only after this thread has seen the pipe close.
+            if (self._ready.is_set() and self._final is None and not self._stopping
+                    and self._on_event is not None):
                 self._on_event('error', 'the CAN cycle process ended unexpectedly')
 
     def _dispatch(self, message: tuple[Any, ...]) -> None:
@@ -501,6 +513,7 @@ class ProcessHost:
     def stop(self, timeout_s: float | None = None) -> FinalReport:
         """Stop the axis and the child; return the child's final report."""
         if self._final is None and not self._gone.is_set():
+            self._stopping = True
             timeout = self.config.stop_timeout_s if timeout_s is None else timeout_s
             try:
                 self._final = self._request('stop', timeout, timeout_s=timeout + 5.0)
