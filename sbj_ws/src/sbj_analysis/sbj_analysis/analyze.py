@@ -381,10 +381,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the analysis; return 0, or 1 with the reason on stderr."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.animate_seconds <= 0.0:
-        parser.error('--animate-seconds must be positive')
-    if args.max_sample_gap_s <= 0.0 or args.tolerance_deg <= 0.0 or args.tolerance_deg_s <= 0.0:
-        parser.error('--max-sample-gap-s and the tolerances must be positive')
+    for name in ('animate_seconds', 'max_sample_gap_s', 'tolerance_deg', 'tolerance_deg_s'):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value > 0.0):
+            parser.error(f'--{name.replace("_", "-")} must be a positive number, got {value}')
     bag = args.bag.resolve()
     out = args.out or bag.with_name(bag.name.removesuffix('.mcap') + '_analysis')
     options = AnalysisOptions(out=out, animate=args.animate,

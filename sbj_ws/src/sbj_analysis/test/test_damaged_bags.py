@@ -104,3 +104,13 @@ def test_runs_without_sbj_model(bag: JugglingTruth, tmp_path: Path,
     assert any('sbj_model is not importable' in n for n in report['notes'])
     assert 'fig4_nominal_vs_measured.png' in report['plots']
     assert len(report['statistics']) == 1
+
+
+
+@pytest.mark.parametrize('flag', ['--tolerance-deg', '--tolerance-deg-s', '--max-sample-gap-s'])
+def test_non_finite_tolerances_are_refused(flag: str, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main([str(tmp_path), flag, 'nan'])
+    assert exit_.value.code == 2
+    assert f'{flag} must be a positive number, got nan' in capsys.readouterr().err

@@ -59,8 +59,15 @@ def test_tracking_stays_within_the_following_error(rig: Any, cosine: Any) -> Non
     assert rig.emulator.drive.error_code == 0
     assert rig.controller.state is DriverState.ENABLED
     stats = rig.controller.limiter_stats  # 'stale' counts the hold after the end
-    assert stats['position'] == stats['velocity'] == stats['acceleration'] == 0, (
-        stats, rig.controller.counters())
+    counters = rig.controller.counters()
+    # The limiter never clamps while the cycle keeps time. After a stall longer than the
+    # drive's bridging (the target held, the trajectory run ahead) it brings the demand back
+    # within a_max and v_max, and those cycles count as clamps. (The full suite on a 2-core
+    # machine showed 1-5 acceleration clamps in about 1 run of 10; the counters are printed
+    # now, so a clamp without such a stall fails with the whole story.)
+    if counters['stalls_beyond_bridging'] == 0:
+        assert stats['position'] == stats['velocity'] == stats['acceleration'] == 0, (
+            f'{stats} {counters}')
     # The measurements follow too (stamped with the SYNC time).
     late = [s for s in rig.samples if start + 0.05 < s.stamp_s < trajectory.end_time_s]
     assert late and max(abs(s.z_p - trajectory.sample(s.stamp_s).position) for s in late) \

@@ -9,6 +9,7 @@ import math
 import multiprocessing
 from pathlib import Path
 import sys
+import tempfile
 import threading
 import time
 
@@ -122,7 +123,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     grid = DeviationGrid.uniform(args.span_deg[0], args.span_deg[1], *args.grid)
     settings = BuildSettings(n_intervals=args.intervals, solver=args.solver)
     out = args.out or default_table_dir(params)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix='.write_test_'):
+            pass
+    except OSError as err:
+        print(f'build_tables: cannot write tables into {out}: {err.strerror}; give a folder '
+              'you can write with --out', file=sys.stderr)
+        return 1
     if args.missing_only:
         present = [a for a in amplitudes_deg
                    if load_or_none(out, params, math.radians(a), settings)[0] is not None]

@@ -33,6 +33,10 @@ from sbj_planner.tables import (
     table_path,
 )
 
+#: A trajectory must start and end before the int32 seconds of a ROS time wrap [s] (a
+#: transition lasts under a second).
+START_TIME_MAX_S = 2.0**31 - 10.0
+
 
 class TableServer(Node):
     """Holds one table per amplitude; answers transition requests from the commander."""
@@ -144,6 +148,12 @@ class TableServer(Node):
             feedback = Feedback.parse(request.feedback)
         except FeedbackError as err:
             response.message = str(err)
+            return response
+        start = to_seconds(request.start_time)
+        if not 0.0 < start < START_TIME_MAX_S:
+            response.message = (f'start_time {start:.3f} s is not a time a trajectory can '
+                                'start at: give the nominal impact time (the clock of '
+                                '/sbj/impact_schedule)')
             return response
         index = self.ladder.index(request.amplitude)
         if index is None:

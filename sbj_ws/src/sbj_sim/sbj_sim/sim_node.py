@@ -193,6 +193,12 @@ class SimNode(Node):
                                 '5 rad/s')
             return response
         at = to_seconds(request.at)
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if at != 0.0 and not now - 60.0 <= at <= now + 60.0:
+            response.success = False
+            response.message = (f'push time {at:.3f} s is not within a minute of now '
+                                f'({now:.3f} s); give a time in the next minute, or zero for now')
+            return response
         with self.lock:
             if at == 0.0:
                 self.plant.push(request.delta_phi, request.delta_phi_dot)

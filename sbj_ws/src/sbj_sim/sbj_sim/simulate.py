@@ -82,17 +82,37 @@ def parse_pair(text: str, what: str) -> tuple[float, float]:
         values = ()
     if len(values) != 2 or not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(f'{what} must be two numbers "a,b", got {text!r}')
+    if abs(values[0]) > 20.0 or abs(values[1]) > 300.0:
+        raise argparse.ArgumentTypeError(f'{what} must lie within 20 deg and 300 deg/s (the '
+                                         f'paper pushed 3.9 deg, -53.5 deg/s), got {text!r}')
     return values[0], values[1]
 
 
 def parse_step(text: str) -> tuple[float, float]:
     """Parse 'T:DEG' (time [s], target amplitude [deg])."""
     try:
-        t, deg = text.split(':')
-        return float(t), float(deg)
+        t, deg = (float(v) for v in text.split(':'))
     except ValueError as err:
         raise argparse.ArgumentTypeError(
             f'--amplitude-step takes TIME_S:AMPLITUDE_DEG, e.g. 20:25, got {text!r}') from err
+    if not (math.isfinite(t) and t >= 0.0 and math.isfinite(deg)):
+        raise argparse.ArgumentTypeError(
+            f'--amplitude-step takes a time >= 0 s and a finite amplitude, got {text!r}')
+    return t, deg
+
+
+def _unwritable(path: Path | None) -> str:
+    """Return why a file could not be written at path (checked before a long run), or ''."""
+    if path is None:
+        return ''
+    folder = path.parent if str(path.parent) else Path('.')
+    if path.is_dir():
+        return 'is a folder'
+    if not folder.is_dir():
+        return f'the folder {folder} does not exist'
+    if not os.access(folder, os.W_OK):
+        return f'the folder {folder} is not writable'
+    return ''
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -159,6 +179,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                      f'{args.swing_up_from_deg}')
     if not 0.0 <= args.encoder_noise_deg <= 1.0:
         parser.error(f'--encoder-noise-deg must lie in [0, 1], got {args.encoder_noise_deg}')
+    if args.push_at_s is not None and not (math.isfinite(args.push_at_s)
+                                           and 0.0 <= args.push_at_s < args.duration_s):
+        parser.error(f'--push-at-s must lie in [0, --duration-s), got {args.push_at_s}')
+    if not 0.0 <= args.bias_gain <= 1.0:
+        parser.error(f'--bias-gain must lie in [0, 1], got {args.bias_gain}')
+    if not 0.0 <= args.latency_ms < 45.0:
+        parser.error(f'--latency-ms must lie in [0, 45) (the transition starts 50 ms after the '
+                     f'impact), got {args.latency_ms}')
+    for flag, path in (('--report', args.report), ('--plot', args.plot)):
+        why = _unwritable(path)
+        if why:
+            parser.error(f'{flag} {path}: {why}; give a path in a folder you can write')
     if args.identification_run is not None:
         return identification_main(args)
     try:

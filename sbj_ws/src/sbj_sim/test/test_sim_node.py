@@ -1,0 +1,68 @@
+"""The simulator node in process: bad requests are refused with a reason, the physics lives on."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+import contextlib
+import math
+import time
+from typing import Any
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+@contextlib.contextmanager
+def sim_node() -> Iterator[Any]:
+    import rclpy
+    from rclpy.context import Context
+    from sbj_sim.sim_node import SimNode
+
+    context = Context()
+    rclpy.init(context=context, args=['--ros-args', '-p', 'ball:=true', '-p',
+                                      'ball_from_impact:=0'])
+    node = None
+    try:
+        node = SimNode(context=context)
+        yield node
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_past_or_impossible_impact_schedule_is_refused_and_the_physics_goes_on() -> None:
+    from sbj_interfaces.msg import ImpactSchedule
+    from sbj_ros.convert import to_time
+
+    with sim_node() as node:
+        now = node.get_clock().now().nanoseconds * 1e-9
+        node.on_schedule(ImpactSchedule(impact_time=to_time(now - 5.0), side=1,
+                                        amplitude=math.radians(20.0), impact_index=3))
+        assert node.drop_in.pending is None
+        node.on_schedule(ImpactSchedule(impact_time=to_time(now + 1.0), side=1,
+                                        amplitude=0.0, impact_index=4))
+        node.on_schedule(ImpactSchedule(impact_time=to_time(now + 1.0), side=7,
+                                        amplitude=math.radians(20.0), impact_index=5))
+        assert node.drop_in.pending is None
+        t0 = node.plant.t
+        deadline = time.monotonic() + 5.0
+        while node.plant.t < t0 + 0.2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert node.plant.t >= t0 + 0.2 and node.physics_error is None
+        assert node.physics.is_alive()
+
+
+@pytest.mark.parametrize('offset_s', [3600.0, -3600.0, 2.0**31])
+def test_a_push_time_far_from_now_is_refused(offset_s: float) -> None:
+    from sbj_interfaces.srv import ApplyPush
+    from sbj_ros.convert import to_time
+
+    with sim_node() as node:
+        now = node.get_clock().now().nanoseconds * 1e-9
+        at = min(now + offset_s, 2.0**31 - 1)
+        response = node.on_push(ApplyPush.Request(delta_phi=0.01, delta_phi_dot=0.0,
+                                                  at=to_time(at)), ApplyPush.Response())
+        assert not response.success
+        assert 'is not within a minute of now' in response.message
