@@ -39,6 +39,11 @@ from sbj_sim.plant import Plant, PlantConfig, PlantError, SensorConfig, plant_pa
 MARKER_PERIOD_S = 1.0 / 30.0
 
 
+#: A push may not take the swing past this amplitude (the model and the ball are made for up
+#: to 30 deg; repeated pushes would spin the pendulum over the top).
+MAX_PUSHED_AMPLITUDE_RAD = math.radians(45.0)
+
+
 class SimNode(Node):
     """Simulated SBJ in place of the driver."""
 
@@ -81,6 +86,8 @@ class SimNode(Node):
         seed = declare(self, 'seed', 0, 'Noise seed.', low=0, high=2**31 - 1,
                        read_only=True).value
         self.planning = load_params(planning_file or None)
+        #: The small-amplitude period of the planning model at 20 deg, for the push check [s].
+        self.swing_period = juggling_constants(self.planning, math.radians(20.0)).period
         try:
             true_params = plant_params(true_file or planning_file or None, scale)
             ratio = self.physics_rate_hz / self.publish_rate_hz
@@ -200,6 +207,20 @@ class SimNode(Node):
                                 f'({now:.3f} s); give a time in the next minute, or zero for now')
             return response
         with self.lock:
+            phi, phi_dot = float(self.plant.state[0]), float(self.plant.state[1])
+            # The amplitude the swing could reach: the state's and the push's, both as
+            # amplitudes of the free swing (their phases may line up before `at`).
+            w = 2.0 * math.pi / self.swing_period
+            reach = math.hypot(phi, phi_dot / w) + math.hypot(request.delta_phi,
+                                                              request.delta_phi_dot / w)
+            if reach > MAX_PUSHED_AMPLITUDE_RAD:
+                response.success = False
+                response.message = (
+                    f'push refused: the pendulum swings about '
+                    f'{math.degrees(math.hypot(phi, phi_dot / w)):.1f} deg and the push could '
+                    f'take it to {math.degrees(reach):.1f} deg, past '
+                    f'{math.degrees(MAX_PUSHED_AMPLITUDE_RAD):g} deg; push less, or reset')
+                return response
             if at == 0.0:
                 self.plant.push(request.delta_phi, request.delta_phi_dot)
                 acted = self.plant.t

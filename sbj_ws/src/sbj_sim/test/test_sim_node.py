@@ -66,3 +66,19 @@ def test_a_push_time_far_from_now_is_refused(offset_s: float) -> None:
                                                   at=to_time(at)), ApplyPush.Response())
         assert not response.success
         assert 'is not within a minute of now' in response.message
+
+
+def test_pushes_that_would_swing_past_45_deg_are_refused() -> None:
+    from sbj_interfaces.srv import ApplyPush
+
+    with sim_node() as node:
+        answers = []
+        for _ in range(3):
+            response = node.on_push(ApplyPush.Request(delta_phi=math.radians(14.0),
+                                                      delta_phi_dot=0.0), ApplyPush.Response())
+            answers.append(response)
+        # From 20 deg: the first push may reach 34 deg, the second 48 deg: refused.
+        assert answers[0].success
+        assert not answers[1].success and 'past 45 deg' in answers[1].message
+        assert not answers[2].success
+        assert node.stats['pushes'] == 1
