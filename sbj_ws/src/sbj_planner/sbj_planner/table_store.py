@@ -265,14 +265,20 @@ def load_table(path: Path, params_hash: str) -> AmplitudeTable:
             if 'header' not in data.files:
                 raise TableFileError(f'{path}: not a table file (no header)')
             header = json.loads(str(data['header']))
-            amp_hint = REBUILD_HINT.format(amp_deg=round(math.degrees(header['amplitude_rad']),
-                                                         3))
+            if not isinstance(header, dict):
+                raise TableFileError(f'{path}: the header is not a table header (a JSON '
+                                     f'{type(header).__name__}); delete the file and rebuild '
+                                     'it with: ros2 run sbj_planner build_tables')
+            amplitude = float(header.get('amplitude_rad', math.nan))
+            amp_hint = (REBUILD_HINT.format(amp_deg=round(math.degrees(amplitude), 3))
+                        if math.isfinite(amplitude)
+                        else 'rebuild it with: ros2 run sbj_planner build_tables')
             arrays = {name: data[name] for name in data.files if name != 'header'}
     except FileNotFoundError as err:
         raise TableFileError(f'{path}: no such table file') from err
     except TableFileError:
         raise
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile,
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile,
             json.JSONDecodeError) as err:
         raise TableFileError(
             f'{path}: truncated or corrupt table file ({err}); delete it and rebuild it with: '
@@ -290,14 +296,14 @@ def load_table(path: Path, params_hash: str) -> AmplitudeTable:
     if header.get('checksum') != _checksum(arrays):
         raise TableFileError(f'{path}: content does not match its checksum (corrupt); '
                              f'{amp_hint}')
-    grid = DeviationGrid(tuple(header['grid']['delta_phi_rad']),
-                         tuple(header['grid']['delta_phi_dot_rad_s']))
     try:
+        grid = DeviationGrid(tuple(header['grid']['delta_phi_rad']),
+                             tuple(header['grid']['delta_phi_dot_rad_s']))
         return AmplitudeTable(
             amplitude=float(header['amplitude_rad']), params_hash=header['params_hash'],
             grid=grid, settings=dict(header['settings']),
             build_time_s=float(header.get('build_time_s', 0.0)), **arrays)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, KeyError) as err:
         raise TableFileError(f'{path}: inconsistent table ({err}); {amp_hint}') from err
 
 

@@ -148,3 +148,32 @@ def test_failed_write_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyP
     with pytest.raises(OSError, match='disk full'):
         table.save(tmp_path / 't.npz')
     assert list(tmp_path.iterdir()) == []
+
+
+def _rewrite_header(path: Path, change) -> None:
+    import json
+
+    with np.load(path, allow_pickle=False) as data:
+        header = json.loads(str(data['header']))
+        arrays = {name: data[name] for name in data.files if name != 'header'}
+    with path.open('wb') as f:
+        np.savez(f, header=np.array(json.dumps(change(header))), **arrays)
+
+
+@pytest.mark.parametrize(('change', 'message'), [
+    (lambda h: [1, 2, 3], 'the header is not a table header (a JSON list)'),
+    (lambda h: {**h, 'grid': {'delta_phi_rad': h['grid']['delta_phi_rad'][::-1],
+                              'delta_phi_dot_rad_s': h['grid']['delta_phi_dot_rad_s']}},
+     'inconsistent table'),
+    (lambda h: {k: v for k, v in h.items() if k != 'grid'}, "inconsistent table ('grid')"),
+    (lambda h: {**h, 'amplitude_rad': 'twenty'}, 'truncated or corrupt'),
+])
+def test_a_header_of_the_wrong_shape_is_refused_naming_the_file(tmp_path: Path, change,
+                                                                message: str):
+    path = tmp_path / 'table_020000mdeg.npz'
+    hand_made_table().save(path)
+    _rewrite_header(path, change)
+    with pytest.raises(TableFileError) as err:
+        load_table(path, 'abc')
+    assert str(err.value).startswith(f'{path}: ') and message in str(err.value)
+    assert 'build_tables' in str(err.value)
