@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+import contextlib
 import fcntl
 import os
 from pathlib import Path
 import tempfile
 import time
-from typing import IO
+from typing import IO, Any
 
 import pytest
 
@@ -65,3 +66,30 @@ def ros_context() -> Iterator[object]:
 def waiter() -> Callable[[Callable[[], bool], float, Callable[[], None], str], None]:
     """Return the wait_for helper (test modules are imported in isolation)."""
     return wait_for
+
+
+@contextlib.contextmanager
+def node_with_params(make_node: Callable[..., object], *params: str) -> Iterator[Any]:
+    """Build a node in a fresh context whose arguments are `-p name:=value` for each param."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    args = ['--ros-args']
+    for param in params:
+        args += ['-p', param]
+    rclpy.init(context=context, args=args)
+    node: Any = None
+    try:
+        node = make_node(context=context)
+        yield node
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def node_with() -> Callable[..., contextlib.AbstractContextManager[Any]]:
+    """Return the helper that builds a node with `-p` parameters in a context of its own."""
+    return node_with_params

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-import contextlib
 import math
 from typing import Any
 
@@ -12,28 +10,17 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
-@contextlib.contextmanager
-def commander(*params: str) -> Iterator[Any]:
-    """Yield a commander node built with these `-p name:=value` parameters."""
-    import rclpy
-    from rclpy.context import Context
+@pytest.fixture
+def commander(node_with: Any) -> Any:
+    """Return commander(*params): the node with `amplitudes_deg` [20, 21] unless given."""
     from sbj_planner.commander_node import CommanderNode
 
-    args = ['--ros-args']
-    if not any(p.startswith('amplitudes_deg:=') for p in params):
-        args += ['-p', 'amplitudes_deg:=[20.0, 21.0]']
-    for param in params:
-        args += ['-p', param]
-    context = Context()
-    rclpy.init(context=context, args=args)
-    node = None
-    try:
-        node = CommanderNode(context=context)
-        yield node
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    def make(*params: str) -> Any:
+        if not any(p.startswith('amplitudes_deg:=') for p in params):
+            params = ('amplitudes_deg:=[20.0, 21.0]', *params)
+        return node_with(CommanderNode, *params)
+
+    return make
 
 
 def set_param(node: Any, name: str, value: Any) -> Any:
@@ -42,7 +29,7 @@ def set_param(node: Any, name: str, value: Any) -> Any:
     return node.set_parameters([Parameter(name, value=value)])[0]
 
 
-def test_dynamic_parameters_take_effect_at_once() -> None:
+def test_dynamic_parameters_take_effect_at_once(commander: Any) -> None:
     with commander() as node:
         supervisor = node.supervisor
         for name, value in (('answer_margin_s', 0.03), ('deviation_wait_s', 0.001)):
@@ -60,7 +47,7 @@ def test_dynamic_parameters_take_effect_at_once() -> None:
         assert supervisor.feedback.value == 'interpolated'
 
 
-def test_refused_values_say_why_and_change_nothing() -> None:
+def test_refused_values_say_why_and_change_nothing(commander: Any) -> None:
     with commander() as node:
         supervisor = node.supervisor
         result = set_param(node, 'amplitude_deg', 20.5)
@@ -84,7 +71,8 @@ def test_refused_values_say_why_and_change_nothing() -> None:
     ('feedback:=bilinear', "feedback must be one of nearest, interpolated, online, got "
                            "'bilinear'"),
 ])
-def test_bad_start_parameters_are_refused_with_a_sentence(param: str, message: str) -> None:
+def test_bad_start_parameters_are_refused_with_a_sentence(commander: Any, param: str,
+                                                          message: str) -> None:
     from sbj_ros.node_main import StartupError
 
     with pytest.raises(StartupError) as err, commander(param):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-import contextlib
 import math
 from pathlib import Path
 from typing import Any
@@ -13,33 +11,16 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
-@contextlib.contextmanager
-def table_server(table_dir: Path) -> Iterator[Any]:
-    import rclpy
-    from rclpy.context import Context
-    from sbj_planner.table_server import TableServer
-
-    context = Context()
-    rclpy.init(context=context, args=['--ros-args', '-p', 'amplitudes_deg:=[20.0]', '-p',
-                                      'build_missing:=false', '-p', f'table_dir:={table_dir}'])
-    node = None
-    try:
-        node = TableServer(context=context)
-        yield node
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-
-
 @pytest.mark.parametrize(('start_s', 'why'), [(-5.0, 'start_time -5.000 s is not a time'),
                                               (2.0**31 - 1, 'is not a time a trajectory can')])
-def test_a_start_time_before_1970_or_past_the_wrap_is_refused(tmp_path: Path, start_s: float,
-                                                              why: str) -> None:
+def test_a_start_time_before_1970_or_past_the_wrap_is_refused(node_with: Any, tmp_path: Path,
+                                                              start_s: float, why: str) -> None:
     from sbj_interfaces.srv import GetPaddleTrajectory
+    from sbj_planner.table_server import TableServer
     from sbj_ros.convert import to_time
 
-    with table_server(tmp_path) as node:
+    with node_with(TableServer, 'amplitudes_deg:=[20.0]', 'build_missing:=false',
+                   f'table_dir:={tmp_path}') as node:
         request = GetPaddleTrajectory.Request(amplitude=math.radians(20.0), side=1,
                                               start_time=to_time(start_s))
         response = node.on_request(request, GetPaddleTrajectory.Response())

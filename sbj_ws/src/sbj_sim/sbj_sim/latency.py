@@ -91,7 +91,7 @@ class LatencyModel:
         if not values:
             raise LatencyError(f'{path} holds no latency; write one [s] a line (ros2 run '
                                'sbj_analysis analyze BAG writes latency_s.txt)')
-        return cls('empirical', samples_s=tuple(values), **extra)  # type: ignore[arg-type]
+        return cls('empirical', samples_s=tuple(values), **extra)
 
     @classmethod
     def parse(cls, spec: str, **extra: float) -> LatencyModel:

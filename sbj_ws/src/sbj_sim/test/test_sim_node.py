@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-import contextlib
 import math
 import time
 from typing import Any
@@ -13,26 +11,16 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
-@contextlib.contextmanager
-def sim_node() -> Iterator[Any]:
-    import rclpy
-    from rclpy.context import Context
+@pytest.fixture
+def sim_node(node_with: Any) -> Any:
+    """Return sim_node(): the simulator with a ball from the first impact on."""
     from sbj_sim.sim_node import SimNode
 
-    context = Context()
-    rclpy.init(context=context, args=['--ros-args', '-p', 'ball:=true', '-p',
-                                      'ball_from_impact:=0'])
-    node = None
-    try:
-        node = SimNode(context=context)
-        yield node
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    return lambda: node_with(SimNode, 'ball:=true', 'ball_from_impact:=0')
 
 
-def test_a_past_or_impossible_impact_schedule_is_refused_and_the_physics_goes_on() -> None:
+def test_a_past_or_impossible_impact_schedule_is_refused_and_the_physics_goes_on(
+        sim_node: Any) -> None:
     from sbj_interfaces.msg import ImpactSchedule
     from sbj_ros.convert import to_time
 
@@ -55,7 +43,7 @@ def test_a_past_or_impossible_impact_schedule_is_refused_and_the_physics_goes_on
 
 
 @pytest.mark.parametrize('offset_s', [3600.0, -3600.0, 2.0**31])
-def test_a_push_time_far_from_now_is_refused(offset_s: float) -> None:
+def test_a_push_time_far_from_now_is_refused(sim_node: Any, offset_s: float) -> None:
     from sbj_interfaces.srv import ApplyPush
     from sbj_ros.convert import to_time
 
@@ -68,7 +56,7 @@ def test_a_push_time_far_from_now_is_refused(offset_s: float) -> None:
         assert 'is not within a minute of now' in response.message
 
 
-def test_pushes_that_would_swing_past_45_deg_are_refused() -> None:
+def test_pushes_that_would_swing_past_45_deg_are_refused(sim_node: Any) -> None:
     from sbj_interfaces.srv import ApplyPush
 
     with sim_node() as node:
