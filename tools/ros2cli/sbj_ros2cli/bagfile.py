@@ -12,8 +12,10 @@ import os
 from pathlib import Path
 import re
 import sqlite3
+import struct
 import time
 from typing import Any
+import zlib
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -45,6 +47,10 @@ FLUSH_INTERVAL_S = 0.5
 NO_TIME = 2**63 - 1
 
 
+#: Where a Chunk record's uncompressed_crc lies, from the record's first byte.
+_CHUNK_CRC_OFFSET = 1 + 8 + 3 * 8
+
+
 class McapStorage(McapWriter):
     """rosbags' MCAP storage, writing to rosbag2's file name and flushed on request."""
 
@@ -55,6 +61,22 @@ class McapStorage(McapWriter):
         target = folder / file_name
         self.path.rename(target)
         self.path = target
+
+    def close_chunk(self) -> None:
+        """Close the pending chunk as rosbags does, then write its CRC-32 in the record.
+
+        rosbags writes 0 ("no checksum") as the chunk's uncompressed_crc, so a reader cannot
+        tell a garbled chunk from a good one; with the CRC, rosbags' and mcap's readers refuse
+        it. The record: opcode (1), length (8), message start and end time and uncompressed
+        size (3 x 8), then the CRC (4).
+        """
+        crc = zlib.crc32(self.chunk.bio.getvalue())
+        chunk_start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        self.bio.seek(chunk_start + _CHUNK_CRC_OFFSET)
+        self.bio.write(struct.pack('<I', crc))
+        self.bio.seek(end)
 
     def flush(self) -> None:
         """Close the pending chunk if it holds messages and pass all bytes to the OS."""

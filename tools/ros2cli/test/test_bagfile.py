@@ -185,3 +185,29 @@ def test_reindex_of_an_intact_bag_reproduces_its_metadata(tmp_path: Path) -> Non
     (tmp_path / 'bag/metadata.yaml').unlink()
     assert bagfile.reindex(tmp_path / 'bag') == original
     assert Counter(m[0] for m in read_all(tmp_path / 'bag')) == {'/a': 20, '/b': 10}
+
+
+def test_chunks_carry_their_crc_so_a_garbled_byte_is_refused(tmp_path: Path) -> None:
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2.errors import ReaderError
+
+    writer = BagWriter(tmp_path / 'bag', flush_interval_s=0.0)
+    writer.open()
+    chatter = writer.add_topic(string_topic())
+    for i in range(200):
+        writer.write(chatter, T0 + i * 1000, cdr(f'message number {i}'))
+        if i % 50 == 49:
+            writer.flush_if_due()
+    writer.close()
+    path = tmp_path / 'bag' / writer.files[0].path
+    with path.open('rb') as stream:
+        chunks = [r for r in StreamReader(stream, emit_chunks=True, validate_crcs=True).records
+                  if type(r).__name__ == 'Chunk']
+    assert len(chunks) >= 4 and all(c.uncompressed_crc != 0 for c in chunks)
+    assert len(read_all(tmp_path / 'bag')) == 200
+    data = bytearray(path.read_bytes())
+    where = data.find(b'message number 123')
+    data[where + 15] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(ReaderError, match='Chunk checksum mismatch'):
+        read_all(tmp_path / 'bag')

@@ -15,6 +15,7 @@ import dataclasses
 from pathlib import Path
 import struct
 from typing import Any
+import zlib
 
 from sbj_analysis.errors import BagError
 
@@ -259,6 +260,12 @@ def _scan_records(data: memoryview, scan: _Scan, where: str, *, top: bool) -> bo
                 payload = body[offset + 8:offset + 8 + length]
                 if whole and len(payload) == length:
                     inner = _decompress(compression, bytes(payload), size)
+                    (crc,) = struct.unpack_from('<I', body, 24)
+                    if crc and zlib.crc32(inner) != crc:
+                        # 0 means "not computed" (rosbags' own writer); ours writes it.
+                        scan.problems.append(f'{where}: a chunk fails its CRC check '
+                                             '(garbled); its messages were skipped')
+                        continue
                     if not _scan_records(memoryview(inner), scan, where, top=False):
                         scan.problems.append(f'{where}: a chunk ends inside a record')
                 elif compression == '':

@@ -114,3 +114,40 @@ def test_non_finite_tolerances_are_refused(flag: str, tmp_path: Path,
         main([str(tmp_path), flag, 'nan'])
     assert exit_.value.code == 2
     assert f'{flag} must be a positive number, got nan' in capsys.readouterr().err
+
+
+def test_a_chunk_that_fails_its_crc_is_skipped_and_said(bag: JugglingTruth,
+                                                       tmp_path: Path) -> None:
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import Writer
+    from sbj_analysis.bagio import read_bag
+
+    (source,) = bag.path.glob('*.mcap')
+    target = tmp_path / 'crc.mcap'
+    with source.open('rb') as stream, target.open('wb') as out:
+        writer = Writer(out, chunk_size=64 * 1024)  # computes every chunk's CRC
+        writer.start()
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for record in StreamReader(stream).records:
+            kind = type(record).__name__
+            if kind == 'Schema':
+                schemas[record.id] = writer.register_schema(record.name, record.encoding,
+                                                            record.data)
+            elif kind == 'Channel':
+                channels[record.id] = writer.register_channel(
+                    record.topic, record.message_encoding, schemas[record.schema_id])
+            elif kind == 'Message':
+                writer.add_message(channels[record.channel_id], record.log_time, record.data,
+                                   record.publish_time)
+        writer.finish()
+    whole = read_bag(target)
+    assert not [p for p in whole.problems if 'CRC' in p]
+    data = bytearray(target.read_bytes())
+    data[len(data) // 3] ^= 0x10
+    target.write_bytes(bytes(data))
+    garbled = read_bag(target)
+    assert any('fails its CRC check (garbled); its messages were skipped' in p
+               for p in garbled.problems), garbled.problems
+    assert sum(len(v) for v in garbled.messages.values()) < sum(
+        len(v) for v in whole.messages.values())
