@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import signal
 import sys
 
 import rclpy
@@ -17,6 +18,10 @@ class StartupError(Exception):
     """A node cannot start with the parameters it was given; the message says why."""
 
 
+def _stop_requested(_signum: int, _frame: object) -> None:
+    """Let rclpy's own SIGINT handling (the context's shutdown) stop the node."""
+
+
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node, spin it until SIGINT/SIGTERM or an external shutdown, clean up.
 
@@ -24,6 +29,10 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
     that stops itself for a failure (it sets `exit_code` and shuts its context down) exits
     with that code.
     """
+    # rclpy's SIGINT handler shuts the context down and then calls the handler it found:
+    # Python's default would raise KeyboardInterrupt wherever the main thread is, even inside
+    # a destructor ("Exception ignored in Future.__del__"). The shutdown is the whole stop.
+    signal.signal(signal.SIGINT, _stop_requested)
     rclpy.init(args=args)
     node: Node | None = None
     executor: SingleThreadedExecutor | None = None
@@ -34,8 +43,14 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         try:
             node = make_node()
         except (StartupError, ModelError, ValueError, OSError) as err:
+            if not rclpy.ok():
+                return 0  # stopped while starting: whatever failed, failed for that
             print(f'[ERROR] cannot start: {err}', file=sys.stderr)
             return 1
+        except Exception:
+            if not rclpy.ok():
+                return 0
+            raise
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
