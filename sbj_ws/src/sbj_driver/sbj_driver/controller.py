@@ -889,7 +889,12 @@ class DriveController:
                 # From here the cycle holds the target on the measured position and leaves the
                 # controlword to the state changes below.
                 self._state = DriverState.STOPPED
-            if self._pdo_active and self._counters.missing_drive == 0 \
+            # One missing answer is not a silent drive: under load a TPDO can be late for the
+            # cycle just before this, and the drive must still be disabled. (Seen once: the
+            # final report said OPERATION ENABLED after a SIGINT on a loaded machine; a missing
+            # answer in the last cycle was the one path that skipped the disable.)
+            responsive = self._counters.missing_drive <= self.config.watchdog_silent_cycles
+            if self._pdo_active and responsive \
                     and self._drive_state is DriveState.OPERATION_ENABLED:
                 try:
                     self.drive.state = DriveState.READY_TO_SWITCH_ON.value

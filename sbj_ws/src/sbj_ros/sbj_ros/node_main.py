@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 import signal
 import sys
+import threading
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -18,8 +19,14 @@ class StartupError(Exception):
     """A node cannot start with the parameters it was given; the message says why."""
 
 
+#: Set by SIGINT; the spin loop looks at it at least every STOP_POLL_S.
+_STOP = threading.Event()
+STOP_POLL_S = 0.1
+
+
 def _stop_requested(_signum: int, _frame: object) -> None:
-    """Let rclpy's own SIGINT handling (the context's shutdown) stop the node."""
+    """Ask the spin loop to end (rclpy's own handler shuts the context down too)."""
+    _STOP.set()
 
 
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
@@ -52,7 +59,9 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
                 return 0
             raise
         executor.add_node(node)
-        executor.spin()
+        # Not executor.spin(): the stop must not depend on rclpy's shutdown waking the wait.
+        while rclpy.ok() and not _STOP.is_set():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
