@@ -195,22 +195,16 @@ class CommanderNode(Node):
         """Check every change first, then apply them all at once."""
         supervisor = self.supervisor
         for parameter in parameters:
+            why = None
             if parameter.name == 'amplitude_deg':
-                amplitude = math.radians(parameter.value)
-                ladders = [supervisor.ladder, supervisor.table_ladder]
-                for ladder in ladders:
-                    if ladder is not None and not ladder.covers(amplitude):
-                        return SetParametersResult(successful=False,
-                                                   reason=ladder.why_not(amplitude))
+                why = supervisor.target_refusal(math.radians(parameter.value))
             elif parameter.name == 'feedback':
                 try:
-                    feedback = Feedback.parse(parameter.value)
+                    why = supervisor.feedback_refusal(Feedback.parse(parameter.value))
                 except FeedbackError as err:
-                    return SetParametersResult(successful=False, reason=str(err))
-                if feedback is Feedback.ONLINE and supervisor.online is None:
-                    return SetParametersResult(
-                        successful=False, reason='online feedback compiles its solver at '
-                        'start: restart the commander with -p feedback:=online')
+                    why = str(err)
+            if why is not None:
+                return SetParametersResult(successful=False, reason=why)
         for parameter in parameters:
             name, value = parameter.name, parameter.value
             if name == 'amplitude_deg':

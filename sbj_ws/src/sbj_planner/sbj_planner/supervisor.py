@@ -208,12 +208,14 @@ class SupervisorConfig:
 
 @dataclass
 class Counts:
-    """Where the transitions came from, and how many fell back (the status' counters)."""
+    """Where the transitions came from, for the status.
+
+    JugglingCycle counts the fallbacks to nominal; `by_reason` says why each fallback happened.
+    """
 
     table_answers: int = 0
     online_answers: int = 0
     online_misses: int = 0
-    fallbacks: int = 0
     by_reason: dict[FallbackReason, int] = field(default_factory=dict)
 
 
@@ -239,6 +241,7 @@ class _Pending:
     request: TransitionRequest
     deviation: Deviation | None
     deadline: float
+    online_missed: bool
 
 
 class JugglingSupervisor:
@@ -260,7 +263,6 @@ class JugglingSupervisor:
         self.params_hash = params_hash
         self.ladder = ladder
         self.table_ladder: AmplitudeLadder | None = None
-        self._nominal_of = nominal_of
         self._clock = clock
         self.cycle = JugglingCycle(
             params=params, ladder=ladder,
@@ -271,7 +273,6 @@ class JugglingSupervisor:
         self.counts = Counts()
         self.last_fallback_reason = ''
         self.swing_up: SwingUpController | None = None
-        self.swing_up_started_at: float | None = None
         self.handover: Handover | None = None
         self.first_impact: ScheduledImpact | None = None
         self.peaks = PeakDetector(min_amplitude=config.peak_min_amplitude)
@@ -279,7 +280,6 @@ class JugglingSupervisor:
         self.planned: set[int] = set()
         self.pending: _Pending | None = None
         self.last_sample_at: float | None = None
-        self.last_online_miss_index: int | None = None
         self._tokens = 0
         self._u_strike = striking_acceleration(params)
 
@@ -296,29 +296,39 @@ class JugglingSupervisor:
             mode=self.mode, feedback=self.feedback,
             active_amplitude=self.cycle.active_amplitude,
             target_amplitude=self.cycle.target_amplitude,
-            impact_count=self.cycle.impact_count, fallbacks=self.counts.fallbacks,
+            impact_count=self.cycle.impact_count, fallbacks=self.cycle.fallbacks,
             last_fallback_reason=self.last_fallback_reason,
             table_answers=self.counts.table_answers, online_answers=self.counts.online_answers,
             online_misses=self.counts.online_misses)
 
-    def set_target(self, amplitude: float) -> str | None:
-        """Set the target amplitude; return why not if neither ladder nor tables cover it."""
+    def target_refusal(self, amplitude: float) -> str | None:
+        """Return why a target amplitude would be refused (no ladder or table covers it)."""
         for ladder in (self.ladder, self.table_ladder):
             if ladder is not None and not (math.isfinite(amplitude) and ladder.covers(amplitude)):
                 return ladder.why_not(amplitude)
-        return self.cycle.set_target(amplitude)
+        return None
+
+    def set_target(self, amplitude: float) -> str | None:
+        """Set the target amplitude; return why not if neither ladder nor tables cover it."""
+        return self.target_refusal(amplitude) or self.cycle.set_target(amplitude)
 
     def set_tables(self, amplitudes: tuple[float, ...]) -> None:
         """Remember which amplitudes the table source holds (an empty tuple: unknown)."""
         self.table_ladder = AmplitudeLadder(tuple(sorted(amplitudes))) if amplitudes else None
 
-    def set_feedback(self, feedback: Feedback) -> str | None:
-        """Switch the feedback mode; return why not (online needs its planner at start)."""
+    def feedback_refusal(self, feedback: Feedback) -> str | None:
+        """Return why a feedback mode would be refused (online needs its planner at start)."""
         if feedback is Feedback.ONLINE and self.online is None:
             return ('online feedback compiles its solver at start: restart the commander with '
                     '-p feedback:=online')
-        self.feedback = feedback
         return None
+
+    def set_feedback(self, feedback: Feedback) -> str | None:
+        """Switch the feedback mode; return why not (online needs its planner at start)."""
+        why = self.feedback_refusal(feedback)
+        if why is None:
+            self.feedback = feedback
+        return why
 
     # --- inputs ---------------------------------------------------------------------------
 
@@ -363,17 +373,17 @@ class JugglingSupervisor:
             done = now + (self._clock() - started)
             if entry is not None and done <= deadline:
                 self.counts.online_answers += 1
-                return actions + self._execute(request, self._entry_plan(entry, impact),
+                return actions + self._execute(request, self.table_plan(entry, request),
                                                deviation, Source.ONLINE)
             why = ('it came after the deadline' if entry is not None else
                    'no answer' if self.online.last is None
                    else self.online.last.stats.outcome.value.replace('_', ' '))
             self.counts.online_misses += 1
-            self.last_online_miss_index = index
             actions.append(self._fallback_event(
                 request, FallbackReason.ONLINE_MISS, f'{why}; asking the table'))
         self._tokens += 1
-        self.pending = _Pending(self._tokens, request, deviation, deadline)
+        self.pending = _Pending(self._tokens, request, deviation, deadline,
+                                online_missed=self.feedback is Feedback.ONLINE)
         return [*actions, AskTable(self._tokens, request, self.feedback.table_mode, deadline)]
 
     def on_answer(self, token: int, transition: PaddlePlan | None, failure: str, now: float,
@@ -398,7 +408,8 @@ class JugglingSupervisor:
         if why is not None:
             return self._fall_back(request, deviation, FallbackReason.BAD_ANSWER, why)
         self.counts.table_answers += 1
-        return self._execute(request, transition, deviation, Source.TABLE)
+        return self._execute(request, transition, deviation, Source.TABLE,
+                             FallbackReason.ONLINE_MISS if pending.online_missed else None)
 
     def on_no_service(self, token: int) -> list[Action]:
         """Say that AskTable `token` could not be sent (no table service)."""
@@ -452,7 +463,6 @@ class JugglingSupervisor:
         except SwingUpError as err:
             self.swing_up = None
             return [Event(EventKind.SWING_UP_FAILED, f'cannot swing up: {err}')]
-        self.swing_up_started_at = now
         return [*self._set_mode(Mode.SWING_UP, f'swinging up to '
                                 f'{math.degrees(self.cycle.active_amplitude):g} deg with the '
                                 'paddle'),
@@ -530,12 +540,10 @@ class JugglingSupervisor:
                                f'{math.degrees(self.cycle.target_amplitude):g} deg)',
                                impact_index=impact.index)]
 
-    def _entry_plan(self, entry: TableEntry, impact: ScheduledImpact) -> PaddlePlan:
-        return transition_plan(entry, self.cycle.transition_start(impact), self._u_strike)
-
     def table_plan(self, entry: TableEntry, request: TransitionRequest) -> PaddlePlan:
-        """Return a table entry as the transition that answers a request (offline sources)."""
-        return self._entry_plan(entry, request.impact)
+        """Return an entry (table or online) as the transition that answers a request."""
+        return transition_plan(entry, self.cycle.transition_start(request.impact),
+                               self._u_strike)
 
     def _misfit(self, request: TransitionRequest, transition: PaddlePlan,
                 amplitude: float | None, params_hash: str) -> str | None:
@@ -579,15 +587,12 @@ class JugglingSupervisor:
 
     def _fall_back(self, request: TransitionRequest, deviation: Deviation | None,
                    reason: FallbackReason, detail: str) -> list[Action]:
-        self.counts.fallbacks += 1
         event = self._fallback_event(request, reason, detail)
         return [event, *self._execute(request, None, deviation, Source.NOMINAL, reason)]
 
     def _execute(self, request: TransitionRequest, transition: PaddlePlan | None,
                  deviation: Deviation | None, source: Source,
                  reason: FallbackReason | None = None) -> list[Action]:
-        if reason is None and self.last_online_miss_index == request.impact.index:
-            reason = FallbackReason.ONLINE_MISS
         plan: CyclePlan = self.cycle.plan(request, transition)
         self.impacts[plan.next_impact.index] = plan.next_impact
         for index in [i for i in self.impacts if i < plan.next_impact.index - 4]:
