@@ -1,7 +1,7 @@
 """Emulated CANopen devices on canopen `LocalNode`s: the CiA 402 drive and the CiA 406 encoder.
 
 canopen's `LocalNode` is an object dictionary with an SDO server and nothing more, so this
-module adds what a device does on its own (see /work/shared/notes/canopen-cia402.md):
+module adds what a device does on its own (docs/driver.md describes the drive it emulates):
 
 * NMT: boot-up after a reset, PRE-OPERATIONAL, and PDOs only while OPERATIONAL;
 * PDOs from the dictionary's own mapping (whatever the master configured by SDO):
