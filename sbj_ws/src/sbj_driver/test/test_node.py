@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 import itertools
 import math
+import statistics
 import time
 from typing import Any
 
@@ -80,7 +81,10 @@ def test_joint_states_follow_the_paddle_trajectory(graph: Any) -> None:
     # About 200 Hz, stamps increasing.
     stamps = [to_seconds(s.header.stamp) for s in states[count:]]
     assert all(b > a for a, b in itertools.pairwise(stamps))
-    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    # The publish rate from the median spacing of the stamps (every 5th 1 kHz SYNC): the mean
+    # also counts the samples this best-effort subscriber (depth 5) loses when a loaded
+    # machine delays its spin, and read 148.9 Hz once in a fresh-clone run.
+    rate = 1.0 / statistics.median(b - a for a, b in itertools.pairwise(stamps))
     assert 150.0 < rate < 210.0
     waiter(lambda: len(diagnostics) > 0, 3.0, spin, '/diagnostics')
     status = diagnostics[-1].status[0]
