@@ -82,8 +82,8 @@ class Observer:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from sbj_interfaces.msg import BallState, CommanderStatus, ImpactDeviation
-        from sbj_ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+        from sbj_interfaces.msg import BallState, CommanderStatus, ImpactDeviation, PathTrace
+        from sbj_ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS, TRACE_QOS
 
         self.context = Context()
         rclpy.init(context=self.context)
@@ -92,12 +92,15 @@ class Observer:
         self.deviations: list[tuple[float, Any]] = []
         self.statuses: list[tuple[float, Any]] = []
         self.balls: list[tuple[float, Any]] = []
+        self.traces: list[tuple[float, Any]] = []
         self.node.create_subscription(ImpactDeviation, '/sbj/impact_deviation',
                                       self._keep(self.deviations), COMMAND_QOS)
         self.node.create_subscription(CommanderStatus, '/sbj/commander/status',
                                       self._keep(self.statuses), LATCHED_QOS)
         self.node.create_subscription(BallState, '/sbj/ball_state', self._keep(self.balls),
                                       STATE_QOS)
+        self.node.create_subscription(PathTrace, '/sbj/trace', self._keep(self.traces),
+                                      TRACE_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -115,6 +118,14 @@ class Observer:
                 self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # the context went down under us at shutdown
                 return
+
+    def traced_paths(self, since: float) -> list[Any]:
+        """Return the critical paths joined from the trace records kept since `since`."""
+        from sbj_analysis.trace import join, records_of
+
+        with self.lock:
+            messages = [m for t, m in self.traces if t >= since]
+        return join(records_of(messages))
 
     def status(self) -> Any | None:
         """Return the latest commander status."""
@@ -153,3 +164,25 @@ def observed_graph(log_dir: Path) -> Iterator[tuple[Graph, Observer]]:
         observer.close()
         codes = graph.stop_all()
     assert all(code == 0 for code in codes.values()), codes
+
+
+#: Every hop of a path answered by the table, from the sample to the plant.
+TABLE_PATH_HOPS = ('sample_measured', 'sample_received', 'deviation_published',
+                   'deviation_received', 'request_sent', 'request_received', 'answer_ready',
+                   'answer_received', 'plan_published', 'plan_received', 'plan_queued')
+
+
+def check_traced_paths(observer: Observer, since: float, plant: str, impacts: int) -> str:
+    """Assert the trace covers every impact since `since` end to end; return its hop table."""
+    from sbj_analysis.trace import hop_table, render_hop_table
+
+    paths = observer.traced_paths(since)[1:-2]  # the first and last may be cut by the window
+    assert len(paths) >= impacts, f'only {len(paths)} traced impacts'
+    for path in paths:
+        assert sorted(set(path.nodes)) == sorted({'deviation', 'commander', 'tables', plant}), \
+            path
+        assert [h for h in TABLE_PATH_HOPS if h in path.times] == list(TABLE_PATH_HOPS), path
+        times = [path.times[h] for h in TABLE_PATH_HOPS[1:]]
+        assert times == sorted(times), path  # the hops of one clock come in path order
+        assert path.impact_ns < path.times['deviation_published'] < path.times['plan_queued']
+    return '\n'.join(render_hop_table(hop_table(paths)))

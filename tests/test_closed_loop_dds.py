@@ -12,6 +12,7 @@ from graph_harness import (
     Graph,
     Observer,
     build_tables,
+    check_traced_paths,
     observed_graph,
     ros2,
     start_planner,
@@ -60,6 +61,8 @@ def test_juggles_60_s_at_20_deg(running: tuple[Graph, Observer]) -> None:
     assert impacts[-1] >= 60
     status = observer.status()
     assert status is not None and status.mode == 'juggling'
+    # The trace: every impact from the sample to the sim (the times are the benchmark's).
+    print(check_traced_paths(observer, start, 'sim', 55))
 
 
 @pytest.mark.parametrize(('value', 'expected'), [

@@ -6,7 +6,14 @@ from collections.abc import Iterator
 from pathlib import Path
 import time
 
-from graph_harness import Graph, Observer, build_tables, observed_graph, start_planner
+from graph_harness import (
+    Graph,
+    Observer,
+    build_tables,
+    check_traced_paths,
+    observed_graph,
+    start_planner,
+)
 import numpy as np
 import pytest
 
@@ -43,3 +50,4 @@ def test_juggles_30_s_with_the_emulated_drive(driver_graph: tuple[Graph, Observe
     assert dphi.std() <= 0.15, context
     assert dphid.std() <= 1.5, context
     assert DROPPED not in phases, context
+    print(check_traced_paths(observer, start, 'driver', 25))

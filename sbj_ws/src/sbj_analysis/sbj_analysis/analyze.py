@@ -42,9 +42,11 @@ from sbj_analysis.topics import (
     OPTIONAL_TOPICS,
     PUSH,
     TOPICS,
+    TRACE,
     Recording,
     extract,
 )
+from sbj_analysis.trace import hop_table, join, records_of
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +155,7 @@ def analyze_recording(contents: BagContents, options: AnalysisOptions) -> Analys
                      'the message stamps seem to use different clocks (sim time?)')
     status = recording.status
     events = fallback_events(status) if status is not None else []
+    trace = hop_table(join(records_of(msg for _, msg in contents.topic(TRACE))))
 
     files: list[Path] = []
     plot_names: list[str] = []
@@ -250,6 +253,7 @@ def analyze_recording(contents: BagContents, options: AnalysisOptions) -> Analys
                             if recording.ball is not None and recording.ball.impacts.size
                             else None),
         },
+        'trace': trace,
         'service': {
             'latency': latency,
             'latencies': [{'index': x.index, 'impact_time': x.impact_time,

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from sbj_analysis.trace import render_hop_table
+
 SCHEMA = 'sbj_analysis.report/1'
 
 
@@ -195,6 +197,17 @@ def render_markdown(report: Mapping[str, Any]) -> str:
                      f'reason: {svc["last_fallback_reason"] or "(none)"}')
         for e in svc['fallback_events'][:10]:
             lines.append(f'  - t = {e["time"] - origin:.2f} s (#{e["fallbacks"]}): {e["reason"]}')
+
+    trace = report.get('trace')
+    lines += ['', '## Critical path', '']
+    if trace and trace['impacts']:
+        lines.append(f'From /sbj/trace: {trace["impacts"]} impacts, {trace["complete"]} traced '
+                     f'to the plant, {trace["fallbacks"]} fell back. Each hop from the one before '
+                     'it on the path; the totals from the nominal impact.')
+        lines += ['', *render_hop_table(trace)]
+    else:
+        lines.append('No /sbj/trace in the bag (recorded before the trace existed, or without '
+                     'it).')
 
     lines += ['', '## Plots', '']
     lines += [f'- {p}' for p in report['plots']] or ['(none)']

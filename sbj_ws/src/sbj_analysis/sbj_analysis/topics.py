@@ -24,6 +24,7 @@ COMMANDER_STATUS = '/sbj/commander/status'
 BALL_STATE = '/sbj/ball_state'
 PADDLE_TRAJECTORY = '/sbj/paddle_trajectory'
 PUSH = '/sbj/sim/push'
+TRACE = '/sbj/trace'
 
 #: The topics the analysis reads, with what is lost without each.
 TOPICS: dict[str, str] = {
@@ -37,6 +38,7 @@ TOPICS: dict[str, str] = {
 }
 OPTIONAL_TOPICS: dict[str, str] = {
     PUSH: 'pushes are detected from the deviations instead',
+    TRACE: 'the critical path hop by hop (only the total latency is reported)',
 }
 
 PENDULUM_JOINT = 'pendulum_joint'

@@ -31,6 +31,9 @@ PUSH_LEAD_S = 0.1
 #: The push request is sent at least this long before the push acts [s]; an impact closer than
 #: that is skipped for the one a half-swing later.
 PUSH_REQUEST_LEAD_S = 0.3
+#: The nodes' `priority` the demo gives: above every normal process, below the driver's cycle
+#: and the kernel's own real-time threads. Where not permitted, the nodes warn and run normally.
+DEFAULT_PRIORITY = 5
 #: Pushes tried (each at a later impact) before the step counts as not done.
 PUSH_ATTEMPTS = 3
 
@@ -48,6 +51,8 @@ class Scenario:
     hold_s: float = 10.0
     recovery_s: float = 30.0
     push_request_lead_s: float = PUSH_REQUEST_LEAD_S
+    #: SCHED_FIFO priority of the nodes on the critical path (0: the normal scheduler).
+    priority: int = DEFAULT_PRIORITY
 
     @property
     def amplitudes_deg(self) -> list[float]:
@@ -215,10 +220,9 @@ class Demo:
              ['-p', f'amplitudes_deg:={amplitudes}']),
             ('sim', 'sbj_sim', 'sim_node', ['-p', 'encoder_noise_deg:=0.01']),
         ]
+        priority = ['-p', f'priority:={self.scenario.priority}']
         for name, package, executable, args in nodes:
-            argv = ros2_argv('run', package, executable)
-            if args:
-                argv += ['--ros-args', *args]
+            argv = [*ros2_argv('run', package, executable), '--ros-args', *args, *priority]
             self.supervisor.start(name, argv)
         expected = {f'/sbj/{n}' for n, *_ in nodes}
         self.wait('the nodes to come up', 60.0,
@@ -354,7 +358,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='send the push request at least this long before it acts [s]; '
                         'negative: it may act that long in the past, which the simulator '
                         'refuses (how the tests make the push impossible)')
+    parser.add_argument('--priority', type=int, default=DEFAULT_PRIORITY,
+                        help='SCHED_FIFO priority of the nodes (1-90; 0: the normal '
+                        'scheduler); without the permission the nodes warn and run normally')
     args = parser.parse_args(argv)
+    if not 0 <= args.priority <= 90:
+        parser.error(f'--priority must be 0 (normal scheduler) to 90, got {args.priority}')
     peak = args.peak_amplitude_deg or (30.0 if args.full else 25.0)
     if peak not in PAPER_AMPLITUDES_DEG or peak <= 20.0:
         parser.error(f'--peak-amplitude-deg must be one of the table amplitudes above 20 deg '
@@ -370,7 +379,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     scenario = Scenario(juggle_s=args.juggle_s, peak_amplitude_deg=peak, hold_s=args.hold_s,
                         recovery_s=args.recovery_s,
-                        push_request_lead_s=args.push_request_lead_s)
+                        push_request_lead_s=args.push_request_lead_s, priority=args.priority)
     demo = Demo(out.resolve(), scenario)
 
     def on_signal(signum: int, _frame: object) -> None:

@@ -77,6 +77,8 @@ _REST_SPEED_MPS = 2e-3
 _REST_CYCLES = 10
 """Consecutive at-rest cycles before the axis is reported at rest."""
 _REST_TOLERANCE_M = 50e-6
+#: Nominal impacts whose first sample is still to come, at most (the commander schedules one).
+MAX_SAMPLE_TIMES = 8
 """Largest distance [m] between the held setpoint and the measured position at rest."""
 
 EventSink = Callable[[str, str], None]
@@ -244,6 +246,7 @@ class DriveController:
         self._at_rest = threading.Event()
         self._first_answer = threading.Event()
         self._publish_every = config.publish_every
+        self._sample_times: list[float] = []
 
     # ---- read-only views (any thread)
 
@@ -292,6 +295,14 @@ class DriveController:
             'phi': math.nan if measured is None else measured.phi,
             'setpoint_m': self._setpoint_m,
         }
+
+    def sample_after(self, time_s: float) -> None:
+        """Publish the first sample at or after time_s [s, wall clock] besides the decimated ones.
+
+        Called from any thread: the list is replaced whole, never changed in place.
+        """
+        if math.isfinite(time_s):
+            self._sample_times = sorted([*self._sample_times, time_s])[-MAX_SAMPLE_TIMES:]
 
     def set_publish_rate(self, rate_hz: float) -> int:
         """Set the rate of the joint states [Hz]; return the cycles per sample it gives."""
@@ -521,7 +532,14 @@ class DriveController:
             return
         sample = JointSample(stamp_s, phi, phi_dot, z_p, z_dot)
         self._measured = sample
-        if self._on_sample is not None and counters.complete_answers % self._publish_every == 0:
+        sample_times = self._sample_times
+        due = bool(sample_times) and stamp_s >= sample_times[0]
+        if due:
+            # The first sample after a nominal impact goes out at once: the deviation there
+            # waits for it (sbj_planner.deviation), so it need not wait for the decimation.
+            self._sample_times = [t for t in sample_times if t > stamp_s]
+        if self._on_sample is not None and (
+                due or counters.complete_answers % self._publish_every == 0):
             try:
                 self._on_sample(sample)
             except Exception as err:

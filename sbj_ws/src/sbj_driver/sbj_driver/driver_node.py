@@ -9,6 +9,7 @@ core's types. /sbj/paddle_trajectory goes down to the controller; /sbj/joint_sta
 from __future__ import annotations
 
 from collections.abc import Sequence
+import gc
 import json
 import math
 import signal
@@ -23,12 +24,14 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+from sbj_interfaces.msg import BallState, ImpactSchedule, PathTrace
 from sbj_model import ModelError, juggling_constants, load_params
 from sbj_model.limits import PaddleLimits
-from sbj_ros.convert import joint_state, to_seconds, to_time, trajectory_knots
+from sbj_ros.convert import joint_state, raw_trajectory_knots, to_seconds, to_time
 from sbj_ros.node_main import NAMESPACE, StartupError
-from sbj_ros.params import declare
+from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, STATE_QOS
+from sbj_ros.trace import PathTracer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -66,12 +69,8 @@ class DriverNode(Node):
         self._ball_pending = False
         if emulation is not None and self.get_parameter('emulator_ball').value:
             # The emulator's extra, as the simulator's: the ball of the emulated plant.
-            from sbj_interfaces.msg import BallState, ImpactSchedule
-
             self._ball_type = BallState
             self._ball_pub = self.create_publisher(BallState, 'ball_state', STATE_QOS)
-            self.create_subscription(ImpactSchedule, 'impact_schedule', self._on_schedule,
-                                     COMMAND_QOS)
             on_ball = self._publish_ball
         self.host: DriverHost = make_host(host_kind, config, emulation,
                                           on_sample=self._publish_sample,
@@ -80,8 +79,13 @@ class DriverNode(Node):
         self._rejections = 0
         self._last_status: DriverStatus | None = None
         self.failed = threading.Event()  # the CAN side died: main() ends the node
-        self.create_subscription(JointTrajectory, 'paddle_trajectory', self._on_trajectory,
+        self.tracer = PathTracer(self, 'driver')
+        # The schedule: a sample right after each nominal impact, and the emulated ball.
+        self.create_subscription(ImpactSchedule, 'impact_schedule', self._on_schedule,
                                  COMMAND_QOS)
+        # Raw: the commander's trajectories are read by numpy (sbj_ros.trajectory_cdr).
+        self.create_subscription(JointTrajectory, 'paddle_trajectory', self._on_trajectory,
+                                 COMMAND_QOS, raw=True)
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -90,6 +94,7 @@ class DriverNode(Node):
             self.host.start()
         except DriverError as err:
             raise StartupError(str(err)) from err
+        declare_priority(self)
         self.get_logger().info(
             f'driver up: {host_kind} host, {config.cycle_rate_hz} Hz SYNC, '
             f'{"emulated drive" if emulation else f"{config.can.interface}:{config.can.channel}"}'
@@ -235,15 +240,20 @@ class DriverNode(Node):
 
     # ---- callbacks (short: convert and hand over)
 
-    def _on_trajectory(self, msg: JointTrajectory) -> None:
-        knots = trajectory_knots(msg)
-        if isinstance(knots, str):
-            self._reject(f'trajectory rejected: {knots}')
+    def _on_trajectory(self, raw: bytes) -> None:
+        received_ns = self.tracer.now_ns()
+        parsed = raw_trajectory_knots(raw)
+        if isinstance(parsed, str):
+            self._reject(f'trajectory rejected: {parsed}')
             return
-        start, t, z, v, _accelerations = knots  # cubic Hermite of (z, z'): see controller.py
-        refusal = self.host.submit_trajectory(start, t, z, v)
+        # cubic Hermite of (z, z'): see controller.py
+        stamp, (start, t, z, v, _accelerations) = parsed
+        refusal = self.host.submit_trajectory(start, t.tolist(), z.tolist(), v.tolist())
         if refusal is not None:
             self._reject(refusal)
+            return
+        self.tracer.send(None, stamp, [(PathTrace.PLAN_RECEIVED, received_ns),
+                                       (PathTrace.PLAN_QUEUED, self.tracer.now_ns())])
 
     def _reject(self, reason: str) -> None:
         self._rejections += 1
@@ -257,8 +267,11 @@ class DriverNode(Node):
         self._log_event('info' if success else 'warn', f'reset_fault: {message}')
         return response
 
-    def _on_schedule(self, msg: Any) -> None:
-        """Drop the emulated ball in for the chosen impact, as the simulator does."""
+    def _on_schedule(self, msg: ImpactSchedule) -> None:
+        """Sample right after the nominal impact; drop the emulated ball in, as the sim does."""
+        self.host.sample_after(to_seconds(msg.impact_time))
+        if self._ball_pub is None:
+            return
         if msg.impact_index < self.get_parameter('emulator_ball_from_impact').value:
             return
         if self._ball_pending or self._ball_phase not in (None, self._ball_type.DROPPED):
@@ -409,6 +422,8 @@ def main(args: Sequence[str] | None = None) -> int:
             return 1
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        gc.collect()
+        gc.freeze()  # as run_node does: start-up's objects out of the collector's sight
         while not stop.is_set() and not node.failed.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:

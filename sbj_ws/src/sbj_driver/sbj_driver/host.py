@@ -71,6 +71,9 @@ class DriverHost(Protocol):
     def set_publish_rate(self, rate_hz: float) -> None:
         """Set the rate of the samples [Hz]."""
 
+    def sample_after(self, time_s: float) -> None:
+        """Publish the first sample at or after time_s (a nominal impact) as well."""
+
     def launch_ball(self, impact_time_s: float, side: int, amplitude_rad: float,
                     flight_time_s: float) -> None:
         """Drop an emulated ball in for a nominal impact (a refusal comes as an event)."""
@@ -142,6 +145,10 @@ class ThreadHost:
     def set_publish_rate(self, rate_hz: float) -> None:
         """Set the rate of the samples [Hz]."""
         self.runtime.set_publish_rate(rate_hz)
+
+    def sample_after(self, time_s: float) -> None:
+        """Publish the first sample at or after time_s (a nominal impact) as well."""
+        self.runtime.sample_after(time_s)
 
     def launch_ball(self, impact_time_s: float, side: int, amplitude_rad: float,
                     flight_time_s: float) -> None:
@@ -289,6 +296,9 @@ def _handle(runtime: DriverRuntime, message: tuple[Any, ...],
         return None
     if kind == 'publish_rate':
         runtime.set_publish_rate(message[1])
+        return None
+    if kind == 'sample_after':
+        runtime.sample_after(message[1])
         return None
     if kind == 'ball':
         ok, text = runtime.launch_ball(*message[1:])
@@ -492,6 +502,10 @@ class ProcessHost:
     def set_publish_rate(self, rate_hz: float) -> None:
         """Set the rate of the samples [Hz]."""
         self._send(('publish_rate', rate_hz))
+
+    def sample_after(self, time_s: float) -> None:
+        """Publish the first sample at or after time_s (a nominal impact) as well."""
+        self._send(('sample_after', time_s))
 
     def launch_ball(self, impact_time_s: float, side: int, amplitude_rad: float,
                     flight_time_s: float) -> None:

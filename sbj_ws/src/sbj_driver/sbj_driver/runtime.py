@@ -267,6 +267,11 @@ class DriverRuntime:
                                                                amplitude_rad, flight_time_s)
         return result
 
+    def sample_after(self, time_s: float) -> None:
+        """Publish the first sample at or after time_s (a nominal impact) as well."""
+        if self.controller is not None:
+            self.controller.sample_after(time_s)
+
     def set_publish_rate(self, rate_hz: float) -> int:
         """Set the sample rate [Hz]; return the cycles per sample."""
         if self.controller is None:

@@ -18,7 +18,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
-from sbj_interfaces.msg import CommanderStatus, ImpactDeviation, ImpactSchedule
+from sbj_interfaces.msg import CommanderStatus, ImpactDeviation, ImpactSchedule, PathTrace
 from sbj_interfaces.srv import GetPaddleTrajectory
 from sbj_model import (
     ModelParams,
@@ -27,10 +27,18 @@ from sbj_model import (
     params_hash,
     transition_problem,
 )
-from sbj_ros.convert import pendulum_of, plan_trajectory, to_seconds, to_time, trajectory_knots
+from sbj_ros.convert import (
+    PADDLE_JOINT,
+    pendulum_of,
+    to_seconds,
+    to_time,
+    trajectory_knots,
+)
 from sbj_ros.node_main import NAMESPACE, StartupError, run_node
-from sbj_ros.params import declare
+from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
+from sbj_ros.trace import PathTracer
+from sbj_ros.trajectory_cdr import encode_paddle_trajectory
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
@@ -48,7 +56,9 @@ from sbj_planner.supervisor import (
     Event,
     EventKind,
     JugglingSupervisor,
+    Planned,
     PublishImpact,
+    Source,
     SupervisorConfig,
 )
 from sbj_planner.table_store import TableEntry
@@ -69,15 +79,28 @@ def nominal_entry(params: ModelParams, amplitude: float) -> TableEntry:
 
 
 def answer_plan(response: GetPaddleTrajectory.Response) -> PaddlePlan | str:
-    """Return a table answer's trajectory as a paddle plan, or why it is unusable."""
-    knots = trajectory_knots(response.trajectory)
-    if isinstance(knots, str):
-        return knots
-    start, t, z, v, a = knots
-    if not all(math.isfinite(x) for x in (*z, *v, *a)):
+    """Return a table answer's trajectory (flat knots or points) as a paddle plan, or why not."""
+    if len(response.knot_time_from_start):
+        if list(response.trajectory.joint_names) != [PADDLE_JOINT]:
+            return (f'joint_names must be [{PADDLE_JOINT!r}], got '
+                    f'{list(response.trajectory.joint_names)}')
+        start = to_seconds(response.trajectory.header.stamp)
+        t, z, v, a = (np.asarray(x, dtype=float) for x in (
+            response.knot_time_from_start, response.knot_positions, response.knot_velocities,
+            response.knot_accelerations))
+        if not t.size == z.size == v.size == a.size:
+            return (f'the knot arrays differ in length: {t.size} times, {z.size} positions, '
+                    f'{v.size} velocities, {a.size} accelerations')
+    else:
+        knots = trajectory_knots(response.trajectory)
+        if isinstance(knots, str):
+            return knots
+        start, *columns = knots
+        t, z, v, a = (np.asarray(x, dtype=float) for x in columns)
+    if not (np.isfinite(z).all() and np.isfinite(v).all() and np.isfinite(a).all()):
         return 'every point needs a finite position, velocity and acceleration'
     try:
-        return PaddlePlan(start + np.asarray(t), np.asarray(z), np.asarray(v), np.asarray(a))
+        return PaddlePlan(start + t, z, v, a)
     except ValueError as err:
         return str(err)
 
@@ -168,6 +191,8 @@ class CommanderNode(Node):
         except PlannerError as err:
             raise StartupError(str(err)) from None
         self.pending: dict[int, Future] = {}
+        self.pending_impact: dict[int, int] = {}
+        self.tracer = PathTracer(self, 'commander')
         self.trajectories = self.create_publisher(JointTrajectory, 'paddle_trajectory',
                                                   COMMAND_QOS)
         self.schedules = self.create_publisher(ImpactSchedule, 'impact_schedule', COMMAND_QOS)
@@ -180,6 +205,7 @@ class CommanderNode(Node):
                                  LATCHED_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.create_timer(TICK_S, self.on_tick)
+        declare_priority(self)
         self.publish_status()
         self.get_logger().info(f'commander node up: target {amplitude_deg:g} deg, feedback '
                                f'{feedback.value}, waiting for the first peak')
@@ -245,6 +271,7 @@ class CommanderNode(Node):
 
     def on_deviation(self, msg: ImpactDeviation) -> None:
         """Feed a measured deviation to the supervisor."""
+        self.tracer.mark(msg.impact_index, PathTrace.DEVIATION_RECEIVED)
         deviation = Deviation(to_seconds(msg.header.stamp), msg.side, msg.amplitude,
                               msg.delta_phi, msg.delta_phi_dot, msg.sample_gap)
         self.carry_out(self.supervisor.on_deviation(msg.impact_index, deviation,
@@ -253,6 +280,9 @@ class CommanderNode(Node):
     def on_answer(self, token: int, future: Future) -> None:
         """Feed the table server's answer to the supervisor."""
         self.pending.pop(token, None)
+        index = self.pending_impact.pop(token, None)
+        if index is not None:
+            self.tracer.mark(index, PathTrace.ANSWER_RECEIVED)
         now = self.now_s()
         response = future.result()
         if response is None:
@@ -277,6 +307,7 @@ class CommanderNode(Node):
         for token in list(self.pending):
             if self.supervisor.pending is None or self.supervisor.pending.token != token:
                 self.pending.pop(token).cancel()
+                self.pending_impact.pop(token, None)
         self.carry_out(actions)
 
     # --- outputs ------------------------------------------------------------------------
@@ -285,9 +316,25 @@ class CommanderNode(Node):
         """Turn the supervisor's actions into messages, requests and log lines."""
         if not actions:
             return
+        planned: Planned | None = None
         for action in actions:
-            if isinstance(action, CommandPaddle):
-                self.publish_paddle(action.plan)
+            if isinstance(action, Planned):
+                planned = action
+                if action.source is Source.NOMINAL:
+                    self.tracer.mark(action.request.impact.index, PathTrace.FALLBACK)
+            elif isinstance(action, CommandPaddle):
+                paddle = action.plan
+                raw = encode_paddle_trajectory(paddle.start, paddle.t - paddle.start, paddle.z,
+                                               paddle.z_dot, paddle.z_ddot)
+                if planned is not None:
+                    # Marked as it goes out: publish() may return after the plant has it.
+                    self.tracer.mark(planned.request.impact.index, PathTrace.PLAN_PUBLISHED)
+                self.trajectories.publish(raw)
+                if planned is not None:
+                    impact = planned.request.impact
+                    self.tracer.publish(impact.index, to_time(impact.time),
+                                        to_time(paddle.start))
+                    planned = None
             elif isinstance(action, PublishImpact):
                 impact = action.impact
                 self.schedules.publish(ImpactSchedule(
@@ -305,11 +352,13 @@ class CommanderNode(Node):
             self.carry_out(self.supervisor.on_no_service(ask.token))
             return
         request = ask.request
+        self.tracer.mark(request.impact.index, PathTrace.REQUEST_SENT)
         future = self.client.call_async(GetPaddleTrajectory.Request(
             amplitude=request.amplitude, side=request.side, delta_phi=request.delta_phi,
             delta_phi_dot=request.delta_phi_dot, start_time=to_time(request.impact.time),
-            feedback=ask.feedback.value))
+            feedback=ask.feedback.value, flat=True))
         self.pending[ask.token] = future
+        self.pending_impact[ask.token] = request.impact.index
         future.add_done_callback(functools.partial(self.on_answer, ask.token))
 
     def log(self, event: Event) -> None:
@@ -320,12 +369,6 @@ class CommanderNode(Node):
                                       2.0 if event.kind is EventKind.FALLBACK else 0.0)
         else:
             self.get_logger().info(event.text)
-
-    def publish_paddle(self, paddle: PaddlePlan) -> None:
-        """Publish a paddle trajectory."""
-        self.trajectories.publish(plan_trajectory(paddle.start, paddle.t.tolist(),
-                                                  paddle.z.tolist(), paddle.z_dot.tolist(),
-                                                  paddle.z_ddot.tolist()))
 
     def publish_status(self) -> None:
         """Publish what the commander is doing (latched)."""

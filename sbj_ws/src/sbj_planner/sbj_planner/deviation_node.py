@@ -8,11 +8,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sbj_interfaces.msg import ImpactDeviation, ImpactSchedule
+from sbj_interfaces.msg import ImpactDeviation, ImpactSchedule, PathTrace
 from sbj_ros.convert import pendulum_of, to_seconds, to_time
 from sbj_ros.node_main import NAMESPACE, run_node
-from sbj_ros.params import declare
+from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, STATE_QOS
+from sbj_ros.trace import PathTracer
 from sensor_msgs.msg import JointState
 
 from sbj_planner.deviation import (
@@ -42,11 +43,13 @@ class DeviationNode(Node):
             low=0.001, high=1.0).value
         self.tracker = DeviationTracker(max_gap_s=max_gap_s, give_up_after_s=give_up_s)
         self.publisher = self.create_publisher(ImpactDeviation, 'impact_deviation', COMMAND_QOS)
+        self.tracer = PathTracer(self, 'deviation')
         self.create_subscription(JointState, 'joint_states', self.on_state, STATE_QOS)
         self.create_subscription(ImpactSchedule, 'impact_schedule', self.on_schedule,
                                  COMMAND_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.create_timer(GIVE_UP_CHECK_S, self.on_tick)
+        declare_priority(self)
         self.get_logger().info('deviation node up')
 
     def on_tick(self) -> None:
@@ -89,13 +92,18 @@ class DeviationNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         """Add a sample and answer every impact it now brackets."""
+        received_ns = self.tracer.now_ns()
         sample = pendulum_of(msg)
         if sample is None:
             self.get_logger().warning('joint state without a finite pendulum_joint; ignored',
                                       throttle_duration_sec=5.0)
             return
-        answers = self.tracker.add(StateSample(*sample), self.now_s())
+        answers = self.tracker.add(StateSample(*sample), received_ns * 1e-9)
         if answers:
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            for answer in answers:
+                self.tracer.mark(answer.index, PathTrace.SAMPLE_MEASURED, stamp_ns)
+                self.tracer.mark(answer.index, PathTrace.SAMPLE_RECEIVED, received_ns)
             self.publish(answers)
 
     def publish(self, answers: list[Measured | Missed]) -> None:
@@ -104,6 +112,7 @@ class DeviationNode(Node):
             if isinstance(answer, Missed):
                 self.get_logger().warning(f'impact {answer.index} at {answer.time:.3f} s: no '
                                           f'deviation ({answer.why})')
+                self.tracer.drop(answer.index)
                 continue
             deviation = answer.deviation
             msg = ImpactDeviation(side=deviation.side, amplitude=deviation.amplitude,
@@ -111,7 +120,10 @@ class DeviationNode(Node):
                                   delta_phi_dot=deviation.delta_phi_dot,
                                   impact_index=answer.index, sample_gap=deviation.sample_gap)
             msg.header.stamp = to_time(deviation.t_impact)
+            # Marked as it goes out: publish() may return after the commander has it.
+            self.tracer.mark(answer.index, PathTrace.DEVIATION_PUBLISHED)
             self.publisher.publish(msg)
+            self.tracer.publish(answer.index, msg.header.stamp)
 
 
 def main(args: Sequence[str] | None = None) -> int:

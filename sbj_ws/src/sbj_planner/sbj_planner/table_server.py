@@ -11,12 +11,14 @@ import threading
 
 from rclpy.context import Context
 from rclpy.node import Node
+from sbj_interfaces.msg import PathTrace
 from sbj_interfaces.srv import GetPaddleTrajectory
 from sbj_model import ModelError, load_params, params_hash, striking_acceleration
-from sbj_ros.convert import paddle_trajectory, to_seconds
+from sbj_ros.convert import PADDLE_JOINT, paddle_trajectory, to_seconds, to_time
 from sbj_ros.node_main import NAMESPACE, StartupError, run_node
-from sbj_ros.params import declare
+from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import LATCHED_QOS
+from sbj_ros.trace import PathTracer
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from sbj_planner.build_tables import build_and_save
@@ -68,7 +70,12 @@ class TableServer(Node):
         self.settings = BuildSettings()
         self.available = self.create_publisher(Float64MultiArray, 'tables/amplitudes',
                                                LATCHED_QOS)
+        self.tracer = PathTracer(self, 'tables')
+        self.traces: list[tuple[object, list[tuple[str, int]]]] = []
+        # The trace goes out after rclpy has sent the answer: the guard condition runs next.
+        self.trace_ready = self.create_guard_condition(self.publish_traces)
         self.create_service(GetPaddleTrajectory, 'get_paddle_trajectory', self.on_request)
+        declare_priority(self)
         missing = self.load_existing()
         self.publish_available()
         if missing and self.build_missing:
@@ -133,6 +140,22 @@ class TableServer(Node):
 
     def on_request(self, request: GetPaddleTrajectory.Request,
                    response: GetPaddleTrajectory.Response) -> GetPaddleTrajectory.Response:
+        """Answer one transition request, and trace it."""
+        received_ns = self.tracer.now_ns()
+        self.answer(request, response)
+        self.traces.append((request.start_time, [(PathTrace.REQUEST_RECEIVED, received_ns),
+                                                 (PathTrace.ANSWER_READY, self.tracer.now_ns())]))
+        self.trace_ready.trigger()
+        return response
+
+    def publish_traces(self) -> None:
+        """Publish the traces of the answers sent."""
+        traces, self.traces = self.traces, []
+        for impact, hops in traces:
+            self.tracer.send(impact, None, hops)  # type: ignore[arg-type]
+
+    def answer(self, request: GetPaddleTrajectory.Request,
+               response: GetPaddleTrajectory.Response) -> GetPaddleTrajectory.Response:
         """Answer one transition request; bad input gets success=false and a reason."""
         response.success = False
         values = (request.amplitude, request.delta_phi, request.delta_phi_dot)
@@ -173,9 +196,17 @@ class TableServer(Node):
             return response
         start = to_seconds(request.start_time) + self.params.tau
         accelerations = [*entry.controls.tolist(), striking_acceleration(self.params)]
-        response.trajectory = paddle_trajectory(start, entry.t.tolist(),
-                                                entry.states[:, 2].tolist(),
-                                                entry.states[:, 3].tolist(), accelerations)
+        if request.flat:
+            response.trajectory.header.stamp = to_time(start)
+            response.trajectory.joint_names = [PADDLE_JOINT]
+            response.knot_time_from_start = entry.t.tolist()
+            response.knot_positions = entry.states[:, 2].tolist()
+            response.knot_velocities = entry.states[:, 3].tolist()
+            response.knot_accelerations = accelerations
+        else:
+            response.trajectory = paddle_trajectory(start, entry.t.tolist(),
+                                                    entry.states[:, 2].tolist(),
+                                                    entry.states[:, 3].tolist(), accelerations)
         response.success = True
         response.message = 'clamped to the grid' if entry.clamped else ''
         response.index_a, response.index_b = entry.indices

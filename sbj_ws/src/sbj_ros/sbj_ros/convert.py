@@ -6,8 +6,12 @@ from collections.abc import Sequence
 import math
 
 from builtin_interfaces.msg import Duration, Time
+import numpy as np
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from sbj_ros.trajectory_cdr import Knots, decode_paddle_trajectory
 
 PENDULUM_JOINT = 'pendulum_joint'
 PADDLE_JOINT = 'paddle_joint'
@@ -97,3 +101,28 @@ def trajectory_knots(msg: JointTrajectory) -> tuple[float, list[float], list[flo
     if len(t) < 2:
         return f'a trajectory needs at least two points, got {len(t)}'
     return to_seconds(msg.header.stamp), t, z, v, a
+
+
+def raw_trajectory_knots(raw: bytes) -> tuple[Time, Knots] | str:
+    """Return (stamp, (start, t relative, z, z', z'')) of a serialised paddle trajectory.
+
+    The commander's form is read by numpy (sbj_ros.trajectory_cdr); any other is parsed by
+    rclpy and checked as trajectory_knots checks it.
+    """
+    fast = decode_paddle_trajectory(raw)
+    if fast is not None:
+        names, (sec, nanosec), knots = fast
+        if names != [PADDLE_JOINT]:
+            return f'joint_names must be [{PADDLE_JOINT!r}], got {names}'
+        if knots[1].size < 2:
+            return f'a trajectory needs at least two points, got {knots[1].size}'
+        return Time(sec=sec, nanosec=nanosec), knots
+    try:
+        msg = deserialize_message(raw, JointTrajectory)
+    except Exception as err:  # rclpy raises several types for bytes it cannot parse
+        return f'not a JointTrajectory ({type(err).__name__}: {err})'
+    parsed = trajectory_knots(msg)
+    if isinstance(parsed, str):
+        return parsed
+    start, t, z, v, a = parsed
+    return msg.header.stamp, (start, *(np.asarray(x, dtype=float) for x in (t, z, v, a)))

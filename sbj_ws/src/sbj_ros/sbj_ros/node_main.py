@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import gc
 import signal
 import sys
 import threading
@@ -59,6 +60,10 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
                 return 0
             raise
         executor.add_node(node)
+        # What start-up allocated lives as long as the node: out of the collector's sight,
+        # a full collection on the critical path walks only what the callbacks make.
+        gc.collect()
+        gc.freeze()
         # Not executor.spin(): the stop must not depend on rclpy's shutdown waking the wait.
         while rclpy.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=STOP_POLL_S)

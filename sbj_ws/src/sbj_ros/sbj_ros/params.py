@@ -97,3 +97,36 @@ def _example(default: Value) -> str:
     if isinstance(default, float):
         return repr(float(default))
     return str(default)
+
+
+#: Priority is applied again this long after start [s], for the middleware's later threads.
+PRIORITY_REAPPLY_S = 3.0
+
+
+def declare_priority(node: Node) -> int:
+    """Declare `priority` and give the node's threads SCHED_FIFO at it (sbj_ros.realtime).
+
+    Call it last in the constructor (the middleware's threads exist then); it is applied
+    once more a few seconds later, for threads the middleware starts on discovery.
+    """
+    from sbj_ros.realtime import MAX_PRIORITY, set_process_priority
+
+    priority = int(declare(
+        node, 'priority', 0, 'SCHED_FIFO priority of this node\'s threads (1-90), so that a '
+        'loaded machine does not delay the critical path; 0: the normal scheduler. Refused '
+        'without CAP_SYS_NICE or an rtprio limit: the node then warns and runs normally.',
+        low=0, high=MAX_PRIORITY, read_only=True).value)
+    if priority <= 0:
+        return priority
+    outcome = set_process_priority(priority)
+    if outcome.startswith('SCHED_FIFO'):
+        node.get_logger().info(outcome)
+    else:
+        node.get_logger().warning(outcome)
+
+    def reapply() -> None:
+        timer.cancel()
+        set_process_priority(priority)
+
+    timer = node.create_timer(PRIORITY_REAPPLY_S, reapply)
+    return priority

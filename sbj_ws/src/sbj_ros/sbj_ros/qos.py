@@ -36,3 +36,12 @@ MARKER_QOS = QoSProfile(
     reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+#: The critical-path trace (/sbj/trace): reliable so that the analysis sees every record; deep
+#: enough for a burst of impacts, volatile (nobody needs old records at start).
+TRACE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=50,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)

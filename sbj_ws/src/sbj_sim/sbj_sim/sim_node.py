@@ -20,14 +20,16 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sbj_interfaces.msg import BallState as BallStateMsg
-from sbj_interfaces.msg import ImpactSchedule, PushEvent
+from sbj_interfaces.msg import ImpactSchedule, PathTrace, PushEvent
 from sbj_interfaces.srv import ApplyPush
 from sbj_model import ModelError, juggling_constants, load_params
 from sbj_model.trajectory import PaddleTrajectory, TrajectoryError
-from sbj_ros.convert import joint_state, to_seconds, to_time, trajectory_knots
+from sbj_ros.convert import joint_state, raw_trajectory_knots, to_seconds, to_time
 from sbj_ros.node_main import NAMESPACE, StartupError, run_node
-from sbj_ros.params import declare
+from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, MARKER_QOS, STATE_QOS
+from sbj_ros.realtime import set_thread_priority
+from sbj_ros.trace import PathTracer
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
@@ -42,6 +44,8 @@ MARKER_PERIOD_S = 1.0 / 30.0
 #: A push may not take the swing past this amplitude (the model and the ball are made for up
 #: to 30 deg; repeated pushes would spin the pendulum over the top).
 MAX_PUSHED_AMPLITUDE_RAD = math.radians(45.0)
+#: Scheduled impacts kept for the sample right after each (the commander schedules one ahead).
+MAX_SAMPLE_TIMES = 8
 
 
 class SimNode(Node):
@@ -108,6 +112,7 @@ class SimNode(Node):
         except PlantError as err:
             raise StartupError(str(err)) from err
         self.lock = threading.Lock()
+        self.sample_times: list[float] = []  # scheduled impacts still to sample after [sim s]
         self.drop_in = BallDropIn(self.ball_from_impact)
         self.stats = {'rejected_trajectories': 0, 'overruns': 0, 'pushes': 0}
         self.real_time_factor = 0.0
@@ -118,14 +123,17 @@ class SimNode(Node):
         self.markers = self.create_publisher(MarkerArray, 'markers', MARKER_QOS)
         self.diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.push_events = self.create_publisher(PushEvent, '~/push', COMMAND_QOS)
+        self.tracer = PathTracer(self, 'sim')
+        # Raw: the commander's trajectories are read by numpy (sbj_ros.trajectory_cdr).
         self.create_subscription(JointTrajectory, 'paddle_trajectory', self.on_trajectory,
-                                 COMMAND_QOS)
+                                 COMMAND_QOS, raw=True)
         self.create_subscription(ImpactSchedule, 'impact_schedule', self.on_schedule,
                                  COMMAND_QOS)
         self.create_service(ApplyPush, '~/apply_push', self.on_push)
         self.create_service(Trigger, '~/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.create_timer(1.0, self.publish_diagnostics)
+        self.priority = declare_priority(self)
         self.running = True
         self.physics_error: str | None = None
         self.exit_code = 0
@@ -143,22 +151,25 @@ class SimNode(Node):
 
     # --- callbacks (executor thread) ----------------------------------------------------
 
-    def on_trajectory(self, msg: JointTrajectory) -> None:
+    def on_trajectory(self, raw: bytes) -> None:
         """Queue a commanded paddle trajectory; a bad one is refused and counted."""
-        knots = trajectory_knots(msg)
-        if isinstance(knots, str):
-            self.refuse(f'paddle trajectory refused: {knots}')
+        received_ns = self.tracer.now_ns()
+        parsed = raw_trajectory_knots(raw)
+        if isinstance(parsed, str):
+            self.refuse(f'paddle trajectory refused: {parsed}')
             return
-        start, t, z, v, _ = knots
+        stamp, (start, t, z, v, _) = parsed
         try:
-            trajectory = PaddleTrajectory(self.sim_time(start), np.asarray(t), np.asarray(z),
-                                          np.asarray(v))
+            trajectory = PaddleTrajectory(self.sim_time(start), t, z, v)
             with self.lock:
                 if trajectory.begin_time_s < self.plant.t:
                     trajectory = trajectory.from_time(self.plant.t)
                 self.plant.command(trajectory)
         except (TrajectoryError, ValueError) as err:
             self.refuse(f'paddle trajectory refused: {err}')
+            return
+        self.tracer.send(None, stamp, [(PathTrace.PLAN_RECEIVED, received_ns),
+                                       (PathTrace.PLAN_QUEUED, self.tracer.now_ns())])
 
     def refuse(self, reason: str) -> None:
         """Count and log a refused command (the limiter keeps the paddle safe meanwhile)."""
@@ -166,7 +177,11 @@ class SimNode(Node):
         self.get_logger().warning(reason, throttle_duration_sec=2.0)
 
     def on_schedule(self, msg: ImpactSchedule) -> None:
-        """Drop the ball in for the chosen impact, on its nominal flight (sbj_sim.drop_in)."""
+        """Sample right after the impact; drop the ball in on its nominal flight (drop_in)."""
+        impact_time = self.sim_time(to_seconds(msg.impact_time))
+        if math.isfinite(impact_time):
+            with self.lock:
+                self.sample_times = [*self.sample_times, impact_time][-MAX_SAMPLE_TIMES:]
         if not self.ball_on:
             return
         if msg.side not in (ImpactSchedule.LEFT, ImpactSchedule.RIGHT):
@@ -272,7 +287,15 @@ class SimNode(Node):
     # --- physics (own thread) -----------------------------------------------------------
 
     def physics_loop(self) -> None:
-        """Advance the plant to real time every publish period and publish the samples."""
+        """Advance the plant to real time every publish period and publish the samples.
+
+        Besides, the loop wakes one physics step after each scheduled nominal impact and
+        publishes that sample at once: the deviation there waits for the first sample after
+        the impact, which would otherwise come up to a publish period later.
+        """
+        why = set_thread_priority(self.priority)
+        if why is not None:
+            self.get_logger().warning(f'physics thread: {why}')
         period = 1.0 / self.publish_rate_hz
         decimation = round(self.physics_rate_hz / self.publish_rate_hz)
         next_tick = time.monotonic()
@@ -280,22 +303,7 @@ class SimNode(Node):
         last_marker = 0.0
         try:
             while self.running:
-                now = self.get_clock().now().nanoseconds * 1e-9
-                with self.lock:
-                    target = self.sim_time(now)
-                    release = self.drop_in.take_due(target)
-                    if release is not None:
-                        block_pre = self.plant.advance(max(self.plant.t, release.time))
-                        self.plant.launch_ball(release.impact_time, release.side,
-                                               release.amplitude)
-                        self.publish_samples(block_pre, decimation)
-                    block = self.plant.advance(max(self.plant.t, target))
-                    plant_t = self.plant.t
-                    ball = self.plant.ball
-                    ball_state = None if ball is None else (ball.state, ball.phase,
-                                                            ball.impacts)
-                    state = self.plant.state
-                self.publish_samples(block, decimation)
+                plant_t, state, ball_state = self.step(decimation)
                 if ball_state is not None:
                     self.publish_ball(plant_t, *ball_state)
                 if plant_t - last_marker >= MARKER_PERIOD_S:
@@ -308,7 +316,13 @@ class SimNode(Node):
                 next_tick += period
                 delay = next_tick - time.monotonic()
                 if delay > 0:
-                    time.sleep(delay)
+                    impact_delay = self.impact_sample_delay(plant_t)
+                    if impact_delay is not None and impact_delay < delay:
+                        time.sleep(max(impact_delay, 0.0))
+                        self.step(decimation)
+                        delay = next_tick - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
                 elif delay < -0.02:
                     self.stats['overruns'] += 1
                     next_tick = time.monotonic()
@@ -316,6 +330,33 @@ class SimNode(Node):
             if not self.running or not self.context.ok():
                 return  # a normal stop: the context went down under the last publish
             self.fail(f'physics stopped: {type(err).__name__}: {err}')
+
+    def step(self, decimation: int) -> tuple[float, np.ndarray, tuple | None]:
+        """Advance the plant to now and publish its samples; return (t, state, ball)."""
+        now = self.get_clock().now().nanoseconds * 1e-9
+        with self.lock:
+            target = self.sim_time(now)
+            release = self.drop_in.take_due(target)
+            if release is not None:
+                block_pre = self.plant.advance(max(self.plant.t, release.time))
+                self.plant.launch_ball(release.impact_time, release.side, release.amplitude)
+                self.publish_samples(block_pre, decimation)
+            block = self.plant.advance(max(self.plant.t, target))
+            plant_t = self.plant.t
+            ball = self.plant.ball
+            ball_state = None if ball is None else (ball.state, ball.phase, ball.impacts)
+            state = self.plant.state
+        self.publish_samples(block, decimation)
+        return plant_t, state, ball_state
+
+    def impact_sample_delay(self, plant_t: float) -> float | None:
+        """Return how long until one physics step after the next scheduled impact [s]."""
+        with self.lock:
+            self.sample_times = [t for t in self.sample_times if t >= plant_t]
+            if not self.sample_times:
+                return None
+            wake = min(self.sample_times) + 1.0 / self.physics_rate_hz
+        return wake - self.sim_time(self.get_clock().now().nanoseconds * 1e-9)
 
     def fail(self, why: str) -> None:
         """Say on the log and /diagnostics that the physics stopped; stop the node (exit 1)."""
