@@ -327,3 +327,21 @@ def test_a_stalled_cycle_resumes_from_the_demand_the_drive_bridged(
     assert late
     # Tracking as before the stall: at 0.85 m/s the servo lag alone is about 0.5 mm.
     assert max(abs(r.z - trajectory.sample(r.t).position) for r in late) < 2e-3
+
+
+def test_the_first_sample_after_a_nominal_impact_goes_out_at_once(rig: Any) -> None:
+    # 1 kHz cycle, samples every 5th: an impact between two of them gets its own sample.
+    rig.controller.set_publish_rate(200.0)
+    deadline = time.monotonic() + 5.0
+    while len(rig.samples) < 20 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    impact = rig.samples[-1].stamp_s + 0.0123
+    count = len(rig.samples)
+    rig.controller.sample_after(impact)
+    rig.controller.sample_after(math.nan)  # ignored, not a crash
+    while rig.samples[-1].stamp_s < impact + 0.05 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    stamps = [s.stamp_s for s in rig.samples[count:]]
+    after = [t for t in stamps if t >= impact]
+    assert after and after[0] - impact < 2 * rig.config.period_s, (impact, stamps[:12])
+    assert not rig.controller._sample_times  # consumed

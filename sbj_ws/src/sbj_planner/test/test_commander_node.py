@@ -78,3 +78,46 @@ def test_bad_start_parameters_are_refused_with_a_sentence(commander: Any, param:
     with pytest.raises(StartupError) as err, commander(param):
         pass
     assert message in str(err.value)
+
+
+def _flat_answer(t: list[float], z: list[float], v: list[float], a: list[float]) -> Any:
+    from sbj_interfaces.srv import GetPaddleTrajectory
+    from sbj_ros.convert import to_time
+
+    response = GetPaddleTrajectory.Response(success=True, knot_time_from_start=t,
+                                            knot_positions=z, knot_velocities=v,
+                                            knot_accelerations=a)
+    response.trajectory.header.stamp = to_time(100.0)
+    response.trajectory.joint_names = ['paddle_joint']
+    return response
+
+
+def test_a_flat_answer_becomes_the_plan_its_knots_say() -> None:
+    from sbj_planner.commander_node import answer_plan
+
+    plan = answer_plan(_flat_answer([0.0, 0.1, 0.2], [0.1, 0.11, 0.12], [0.1, 0.1, 0.1],
+                                    [0.0, 0.0, 0.0]))
+    assert not isinstance(plan, str)
+    assert plan.t.tolist() == [100.0, 100.1, 100.2]
+    assert plan.z.tolist() == [0.1, 0.11, 0.12]
+
+
+@pytest.mark.parametrize(('knots', 'why'), [
+    (([0.0, 0.1], [0.1], [0.0, 0.0], [0.0, 0.0]), 'the knot arrays differ in length'),
+    (([0.0, 0.1], [0.1, math.nan], [0.0, 0.0], [0.0, 0.0]), 'finite position'),
+    (([0.0, 0.1], [0.1, 0.1], [0.0, 0.0], [0.0, math.inf]), 'finite position'),
+])
+def test_a_flat_answer_that_cannot_be_a_plan_says_why(knots: Any, why: str) -> None:
+    from sbj_planner.commander_node import answer_plan
+
+    plan = answer_plan(_flat_answer(*knots))
+    assert isinstance(plan, str) and why in plan
+
+
+def test_a_flat_answer_for_another_joint_is_refused() -> None:
+    from sbj_planner.commander_node import answer_plan
+
+    response = _flat_answer([0.0, 0.1], [0.1, 0.1], [0.0, 0.0], [0.0, 0.0])
+    response.trajectory.joint_names = ['elbow']
+    plan = answer_plan(response)
+    assert isinstance(plan, str) and "joint_names must be ['paddle_joint']" in plan

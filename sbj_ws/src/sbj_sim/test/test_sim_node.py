@@ -70,3 +70,32 @@ def test_pushes_that_would_swing_past_45_deg_are_refused(sim_node: Any) -> None:
         assert not answers[1].success and 'past 45 deg' in answers[1].message
         assert not answers[2].success
         assert node.stats['pushes'] == 1
+
+
+def test_the_first_sample_after_a_scheduled_impact_is_published_at_once(sim_node: Any) -> None:
+    from sbj_interfaces.msg import ImpactSchedule
+    from sbj_ros.convert import to_seconds, to_time
+
+    published: list[float] = []
+    with sim_node() as node:
+        real_publish = node.states.publish
+
+        def keep(msg: Any) -> None:
+            published.append(to_seconds(msg.header.stamp))
+            real_publish(msg)
+
+        node.states.publish = keep
+        deadline = time.monotonic() + 5.0
+        while not published and time.monotonic() < deadline:
+            time.sleep(0.01)
+        # Between two 200 Hz samples: 2.3 ms after one of them.
+        impact = published[-1] + 0.2023
+        node.on_schedule(ImpactSchedule(impact_time=to_time(impact), side=1,
+                                        amplitude=math.radians(20.0), impact_index=9))
+        while (not published or published[-1] < impact + 0.02) \
+                and time.monotonic() < deadline:
+            time.sleep(0.01)
+    after = [t for t in published if t >= impact]
+    assert after, published[-10:]
+    # One physics step (1 ms) after the impact, not the next 200 Hz sample 2.7 ms later.
+    assert after[0] - impact < 0.0021, [round(t - impact, 4) for t in published[-12:]]
