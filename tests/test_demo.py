@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+import re
 import subprocess
 
 from graph_harness import build_tables
@@ -24,6 +25,11 @@ def test_a_push_that_cannot_happen_fails_the_demo_with_the_step_named(tmp_path: 
     assert 'demo: FAILED: step "push (V.C)" did not happen: 3 attempts: refused:' in \
         result.stderr, result.stderr[-3000:]
     assert 'NOT DONE push (V.C)' in result.stdout
+    # The report printed has the critical path, hop by hop, from the demo's own bag.
+    traced = re.search(r'\| \*\*impact -> plan received by the plant\*\* \| total \| (\d+) \|',
+                       result.stdout)
+    assert traced is not None and int(traced.group(1)) >= 5, result.stdout[-3000:]
+    assert '| deviation_received -> request_sent | commander: supervisor |' in result.stdout
     steps = json.loads((out / 'steps.json').read_text())
     assert [(s['step'], s['happened']) for s in steps] == [
         ('juggle at 20 deg', True), ('step to 21 deg', True), ('step to 20 deg', True),
