@@ -104,6 +104,8 @@ def test_an_online_miss_is_answered_by_the_table_not_the_nominal_motion(
         status = observer.status()
         with observer.lock:
             phases = [m.phase for _, m in observer.balls]
+            reasons = {m.last_fallback_reason.split(':')[0] for _, m in observer.statuses
+                       if m.last_fallback_reason}
         log = graph.log('commander')
     print(f'online budget 0: {status.online_misses} misses, {status.table_answers} table '
           f'answers, {status.online_answers} online, {status.fallbacks} fallbacks')
@@ -115,7 +117,9 @@ def test_an_online_miss_is_answered_by_the_table_not_the_nominal_motion(
     # anything else; the one in flight at the end aside.
     assert status.table_answers + status.fallbacks >= status.online_misses - 1
     assert status.table_answers >= status.online_misses // 2
-    assert status.fallbacks == 0 or status.last_fallback_reason.startswith(
-        ('table answer late', 'table answer missed its deadline')), status.last_fallback_reason
+    # Every reason the status gave: the online misses, and the late table answers after them
+    # (the last reason alone is no test: the next impact's online miss replaces a late one).
+    assert reasons <= {'online solve missed', 'table answer late',
+                       'table answer missed its deadline'}, reasons
     assert 'online solve missed' in log
     assert DROPPED not in phases
