@@ -7,11 +7,19 @@ import contextlib
 import fcntl
 import os
 from pathlib import Path
+import signal
 import tempfile
 import time
 from typing import IO, Any
 
 import pytest
+
+# A shell without job control starts `make test &` with SIGINT ignored, and an ignored signal
+# stays ignored across exec: every `ros2` verb the tests start would ignore the SIGINT they
+# send (seen: `ros2 topic hz` and `ros2 run` not stopping). A handled signal is reset to the
+# default in a child, so the suite restores Python's handler for itself and everything it starts.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _claim_domain() -> tuple[int, IO[str]]:

@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -51,6 +52,10 @@ def main() -> int:
     parser.add_argument('--clones', type=int, default=5)
     parser.add_argument('--branch', default='main')
     args = parser.parse_args()
+    # Started in the background by a shell without job control, this process has SIGINT
+    # ignored, which `make test` and every process it starts would inherit.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     if args.clones < 1:
         parser.error('--clones must be at least 1')
     root = Path(tempfile.mkdtemp(prefix='sbj_fresh_clones_'))
