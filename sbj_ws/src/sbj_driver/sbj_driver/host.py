@@ -28,7 +28,6 @@ import multiprocessing
 from multiprocessing.connection import Connection
 import queue
 import signal
-import sys
 import threading
 import time
 from typing import Any, Protocol
@@ -45,8 +44,6 @@ logger = logging.getLogger(__name__)
 
 _OUTBOX_DEPTH = 2000
 _STATUS_PERIOD_S = 1.0
-#: The GIL switch interval of the cycle process [s] (Python's default is 5 ms).
-CHILD_SWITCH_INTERVAL_S = 0.0005
 
 
 class DriverHost(Protocol):
@@ -237,9 +234,6 @@ def _child_main(config: DriverConfig, emulation: EmulationSettings | None,
     logging.basicConfig(level=logging.WARNING,
                         format='[sbj-can-cycle] %(levelname)s %(name)s: %(message)s')
     outbox = _Outbox(data)
-    # A thread that computes (the emulator's plant, a trajectory being checked) keeps the GIL
-    # for up to the switch interval while the cycle waits: 5 ms by default, several periods.
-    sys.setswitchinterval(CHILD_SWITCH_INTERVAL_S)
     # Set before any thread starts: the notifier threads, the cycle and the outbox inherit it.
     scheduling = set_realtime(priority)
 

@@ -60,12 +60,14 @@ def test_tracking_stays_within_the_following_error(rig: Any, cosine: Any) -> Non
     assert rig.controller.state is DriverState.ENABLED
     stats = rig.controller.limiter_stats  # 'stale' counts the hold after the end
     counters = rig.controller.counters()
-    # The limiter never clamps while the cycle keeps time. After a stall longer than the
-    # drive's bridging (the target held, the trajectory run ahead) it brings the demand back
-    # within a_max and v_max, and those cycles count as clamps. (The full suite on a 2-core
-    # machine showed 1-5 acceleration clamps in about 1 run of 10; the counters are printed
-    # now, so a clamp without such a stall fails with the whole story.)
-    if counters['stalls_beyond_bridging'] == 0:
+    # The limiter never clamps while the cycle keeps time. After skipped SYNCs the drive has
+    # bridged them at its last velocity (controller._bridge; held, past the bridging) while the
+    # trajectory curved on: the limiter rejoins it from that bridged state within a_max and
+    # v_max, and those cycles count as clamps. (Fresh clones on a 2-core machine showed 1 and
+    # 2 acceleration clamps after 16 and 7 bridged skips, none beyond the bridging: the rule
+    # that allowed clamps only past the bridging was wrong, not the controller.) A clamp
+    # without any skipped SYNC fails, with the counters.
+    if counters['skipped_syncs'] == 0:
         assert stats['position'] == stats['velocity'] == stats['acceleration'] == 0, (
             f'{stats} {counters}')
     # The measurements follow too (stamped with the SYNC time).
