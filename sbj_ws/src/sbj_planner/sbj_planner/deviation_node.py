@@ -13,7 +13,7 @@ from sbj_ros.convert import pendulum_of, to_seconds, to_time
 from sbj_ros.node_main import NAMESPACE, run_node
 from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, STATE_QOS
-from sbj_ros.trace import PathTracer
+from sbj_ros.trace import PathTracer, ns_of_time
 from sensor_msgs.msg import JointState
 
 from sbj_planner.deviation import (
@@ -100,7 +100,7 @@ class DeviationNode(Node):
             return
         answers = self.tracker.add(StateSample(*sample), received_ns * 1e-9)
         if answers:
-            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            stamp_ns = ns_of_time(msg.header.stamp)
             for answer in answers:
                 self.tracer.mark(answer.index, PathTrace.SAMPLE_MEASURED, stamp_ns)
                 self.tracer.mark(answer.index, PathTrace.SAMPLE_RECEIVED, received_ns)
