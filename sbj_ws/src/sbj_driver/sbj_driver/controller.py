@@ -246,6 +246,7 @@ class DriveController:
         self._at_rest = threading.Event()
         self._first_answer = threading.Event()
         self._publish_every = config.publish_every
+        self._last_published = -math.inf  # the stamp of the last decimated sample [s]
         self._sample_times: list[float] = []
 
     # ---- read-only views (any thread)
@@ -347,9 +348,17 @@ class DriveController:
             if reason is None:
                 self._counters.trajectories_accepted += 1
             else:
-                self._counters.trajectories_rejected += 1
-                self._last_rejection = reason
+                self._count_rejection(reason)
         return reason
+
+    def record_rejection(self, reason: str) -> None:
+        """Count a trajectory refused before it reached the controller (it did not parse)."""
+        with self._lock:
+            self._count_rejection(reason)
+
+    def _count_rejection(self, reason: str) -> None:
+        self._counters.trajectories_rejected += 1
+        self._last_rejection = reason
 
     def _refusal(self, state: DriverState) -> str:
         if state is DriverState.FAULT:
@@ -517,9 +526,10 @@ class DriveController:
         z_p = self.units.paddle_of(self._actual_counts)
         phi = self.units.angle_of(self._angle_counts)
         if not stamp_s > self._last_stamp:
-            # The wall clock stepped back: the fits restart.
+            # The wall clock stepped back: the fits and the decimation restart.
             self._phi_velocity.reset()
             self._z_velocity.reset()
+            self._last_published = -math.inf
             counters.estimator_resets += 1
         self._last_stamp = stamp_s
         try:
@@ -538,8 +548,13 @@ class DriveController:
             # The first sample after a nominal impact goes out at once: the deviation there
             # waits for it (sbj_planner.deviation), so it need not wait for the decimation.
             self._sample_times = [t for t in sample_times if t > stamp_s]
-        if self._on_sample is not None and (
-                due or counters.complete_answers % self._publish_every == 0):
+        # Decimated by time, not by counting answers: a SYNC without a complete answer (or
+        # one the cycle skipped) must not stretch the publish period (the next answer goes).
+        period = self._publish_every * self.config.period_s
+        decimated = not stamp_s - self._last_published < period - 0.5 * self.config.period_s
+        if decimated:
+            self._last_published = stamp_s
+        if self._on_sample is not None and (due or decimated):
             try:
                 self._on_sample(sample)
             except Exception as err:

@@ -60,7 +60,10 @@ class DriverHost(Protocol):
 
     def submit_trajectory(self, start_s: float, t: list[float], z: list[float],
                           v: list[float]) -> str | None:
-        """Queue a trajectory; return why it was refused, or None (a later refusal is an event)."""
+        """Queue a trajectory; return why it was refused, or None (a later refusal is an event).
+
+        The CAN side counts every refusal it makes in the status's counters, once.
+        """
 
     def reset_fault(self, timeout_s: float = 5.0) -> tuple[bool, str]:
         """Leave FAULT; return (success, message)."""

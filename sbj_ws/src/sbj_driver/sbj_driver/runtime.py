@@ -225,14 +225,19 @@ class DriverRuntime:
 
     def submit_trajectory(self, start_s: float, t: list[float], z: list[float],
                           v: list[float]) -> str | None:
-        """Queue a paddle trajectory (knots relative to start_s); return why refused, or None."""
-        try:
-            trajectory = PaddleTrajectory.from_points(start_s, t, z, v)
-        except TrajectoryError as err:
-            return f'trajectory rejected: {err}'
+        """Queue a paddle trajectory (knots relative to start_s); return why refused, or None.
+
+        Every refusal is counted once, in the controller's counters (the diagnostics' count).
+        """
         controller = self.controller
         if controller is None:
             return 'trajectory refused: the driver is not started'
+        try:
+            trajectory = PaddleTrajectory.from_points(start_s, t, z, v)
+        except TrajectoryError as err:
+            reason = f'trajectory rejected: {err}'
+            controller.record_rejection(reason)
+            return reason
         return controller.accept_trajectory(trajectory)
 
     def reset_fault(self) -> tuple[bool, str]:

@@ -347,3 +347,30 @@ def test_the_first_sample_after_a_nominal_impact_goes_out_at_once(rig: Any) -> N
     after = [t for t in stamps if t >= impact]
     assert after and after[0] - impact < 2 * rig.config.period_s, (impact, stamps[:12])
     assert not rig.controller._sample_times  # consumed
+
+
+def test_the_joint_states_keep_their_rate_when_syncs_are_skipped(rig: Any) -> None:
+    # Every 4th cycle overruns by 1.5 periods, so the cycle skips SYNCs: the samples still
+    # go out every 5 ms of stamp (decimated by time), not every 5th answer (which would be
+    # about 6.9 ms here, the rate a loaded test machine once measured).
+    from statistics import median
+
+    controller = rig.controller
+    controller.set_publish_rate(200.0)
+    cycles = itertools.count()
+    original = controller.after_sync
+
+    def overrunning(stamp_s: float, reference_s: float, dt_s: float) -> None:
+        original(stamp_s, reference_s, dt_s)
+        if next(cycles) % 4 == 0:
+            time.sleep(1.5 * rig.config.period_s)
+
+    controller.after_sync = overrunning  # type: ignore[method-assign]
+    count = len(rig.samples)
+    skipped = controller.counters()['skipped_syncs']
+    rig.wait(lambda: len(rig.samples) > count + 100, 5.0, '100 samples')
+    assert controller.counters()['skipped_syncs'] - skipped > 50
+    stamps = [s.stamp_s for s in rig.samples[count:]]
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert min(gaps) > 4.4e-3
+    assert median(gaps) == pytest.approx(5e-3, abs=1.1e-3)

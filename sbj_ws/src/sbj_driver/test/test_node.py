@@ -15,15 +15,19 @@ pytestmark = pytest.mark.ros
 
 
 @pytest.fixture
-def graph(ros_context: Any, waiter: Any) -> Iterator[Any]:
-    """Yield (node, peer, spin, waiter) with the driver up against the emulator."""
+def graph(ros_context: Any, waiter: Any, request: Any) -> Iterator[Any]:
+    """Yield (node, peer, spin, waiter) with the driver up against the emulator.
+
+    The thread host unless the test asks for another through indirect parametrisation.
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from sbj_driver.driver_node import DriverNode
 
+    host = getattr(request, 'param', 'thread')
     node = DriverNode(context=ros_context, parameter_overrides=[
-        Parameter('emulate', value=True), Parameter('cycle_host', value='thread'),
+        Parameter('emulate', value=True), Parameter('cycle_host', value=host),
         Parameter('emulator_world', value='clamped'),
         Parameter('emulator_start_amplitude_deg', value=-12.0)])
     peer = rclpy.create_node('peer', context=ros_context)
@@ -46,6 +50,7 @@ def graph(ros_context: Any, waiter: Any) -> Iterator[Any]:
 
 def test_joint_states_follow_the_paddle_trajectory(graph: Any) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile
     from sbj_ros.convert import paddle_trajectory, to_seconds
     from sbj_ros.qos import COMMAND_QOS, STATE_QOS
     from sensor_msgs.msg import JointState
@@ -54,7 +59,10 @@ def test_joint_states_follow_the_paddle_trajectory(graph: Any) -> None:
     _node, peer, spin, waiter = graph
     states: list[JointState] = []
     diagnostics: list[DiagnosticArray] = []
-    peer.create_subscription(JointState, '/sbj/joint_states', states.append, STATE_QOS)
+    # STATE_QOS's reliability with a deep reader: the rate below is the driver's, not the
+    # number of samples this test's spin kept up with.
+    deep = QoSProfile(depth=500, reliability=STATE_QOS.reliability)
+    peer.create_subscription(JointState, '/sbj/joint_states', states.append, deep)
     peer.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, COMMAND_QOS)
     trajectories = peer.create_publisher(JointTrajectory, '/sbj/paddle_trajectory', COMMAND_QOS)
     waiter(lambda: trajectories.get_subscription_count() > 0 and len(states) > 20, 10.0, spin,
@@ -81,9 +89,9 @@ def test_joint_states_follow_the_paddle_trajectory(graph: Any) -> None:
     # About 200 Hz, stamps increasing.
     stamps = [to_seconds(s.header.stamp) for s in states[count:]]
     assert all(b > a for a, b in itertools.pairwise(stamps))
-    # The publish rate from the median spacing of the stamps (every 5th 1 kHz SYNC): the mean
-    # also counts the samples this best-effort subscriber (depth 5) loses when a loaded
-    # machine delays its spin, and read 148.9 Hz once in a fresh-clone run.
+    # The publish rate from the median spacing of the stamps (5 ms of 1 kHz SYNCs): the
+    # driver decimates by time, so SYNCs a loaded machine skipped do not stretch it (it read
+    # 144 Hz in one CI run when the driver counted every 5th complete answer).
     rate = 1.0 / statistics.median(b - a for a, b in itertools.pairwise(stamps))
     assert 150.0 < rate < 210.0
     waiter(lambda: len(diagnostics) > 0, 3.0, spin, '/diagnostics')
@@ -92,6 +100,43 @@ def test_joint_states_follow_the_paddle_trajectory(graph: Any) -> None:
     assert status.name == 'sbj/driver: CAN cycle'
     assert values['driver state'] == 'enabled'
     assert 'SYNC->TPDO p50/p99/max [us]' in values and 'limiter' in values
+
+
+@pytest.mark.parametrize('graph', ['thread', 'process'], indirect=True)
+def test_every_rejected_trajectory_is_counted_once(graph: Any) -> None:
+    # Two that do not parse (the node's), two whose knots go back in time (the CAN side's
+    # parse), one that ended 10 s ago (the controller's): /diagnostics says 5, and stays there.
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sbj_ros.convert import paddle_trajectory
+    from sbj_ros.qos import COMMAND_QOS
+    from trajectory_msgs.msg import JointTrajectory
+
+    _node, peer, spin, waiter = graph
+    diagnostics: list[DiagnosticArray] = []
+    peer.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, COMMAND_QOS)
+    trajectories = peer.create_publisher(JointTrajectory, '/sbj/paddle_trajectory', COMMAND_QOS)
+    waiter(lambda: trajectories.get_subscription_count() > 0 and bool(diagnostics), 15.0, spin,
+           'the trajectory subscription and /diagnostics')
+
+    def counts() -> tuple[int, int]:
+        values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+        accepted, rejected = values['trajectories accepted/rejected'].split('/')
+        return int(accepted), int(rejected)
+
+    assert counts() == (0, 0)
+    start = time.time() + 0.5
+    wrong_joint = paddle_trajectory(start, [0.0, 0.1], [0.13, 0.13], [0.0, 0.0], [0.0, 0.0])
+    wrong_joint.joint_names = ['elbow']
+    backwards = paddle_trajectory(start, [0.0, 0.1, 0.05], [0.13] * 3, [0.0] * 3, [0.0] * 3)
+    stale = paddle_trajectory(start - 10.5, [0.0, 0.1], [0.13] * 2, [0.0] * 2, [0.0] * 2)
+    for msg in (wrong_joint, wrong_joint, backwards, backwards, stale):
+        trajectories.publish(msg)
+    waiter(lambda: counts()[1] >= 5, 10.0, spin, 'five rejections in /diagnostics')
+    seen = len(diagnostics)
+    waiter(lambda: len(diagnostics) >= seen + 2, 5.0, spin, 'two more diagnostics')
+    assert counts() == (0, 5)
+    values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+    assert values['last rejection'].startswith('stale trajectory refused'), values
 
 
 def test_reset_fault_service(graph: Any) -> None:
