@@ -83,10 +83,30 @@ def test_executable_starts_and_stops_on_sigint(package: str, executable: str) ->
             proc.wait()
 
 
+def _communicate_or_dump(proc: subprocess.Popen[str], timeout_s: float) -> str:
+    """Return the rest of a stopping node's output; if it hangs, its thread stacks, then kill.
+
+    SIGUSR1 makes every node print all its threads' stacks (faulthandler, sbj_ros.node_main).
+    """
+    try:
+        return proc.communicate(timeout=timeout_s)[0]
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGUSR1)
+        try:
+            rest = proc.communicate(timeout=5.0)[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            rest = proc.communicate()[0]
+        else:
+            return f'{rest}\n(exited {timeout_s:g} s after SIGINT, after the stack dump)'
+        return f'{rest}\n(hung {timeout_s:g} s after SIGINT: the stacks above, then killed)'
+
+
 def _start(package: str, executable: str, *params: str) -> subprocess.Popen[str]:
     argv = [str(install_prefix(package) / 'lib' / package / executable)]
-    if params:
-        argv += ['--ros-args', *[a for p in params for a in ('-p', p)]]
+    if params:  # '__ns:=...' is a remapping, the rest are parameters
+        argv += ['--ros-args', *[a for p in params
+                                 for a in ('-r' if p.startswith('__') else '-p', p)]]
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -116,7 +136,9 @@ def test_a_bad_start_parameter_is_refused_with_a_sentence(package: str, executab
 
 GRAPH = [
     ('sbj_sim', 'sim_node', ()),
-    ('sbj_driver', 'driver_node', ('emulate:=true',)),
+    # Beside the simulator, in a namespace of its own: two plants on one graph refuse to run
+    # together (sbj_ros.claims), as two rigs on one graph would be namespaced.
+    ('sbj_driver', 'driver_node', ('emulate:=true', '__ns:=/second_rig')),
     ('sbj_planner', 'deviation_node', ()),
     ('sbj_planner', 'table_server', ('amplitudes_deg:=[20.0]', 'build_missing:=false')),
     ('sbj_planner', 'commander_node', ('amplitudes_deg:=[20.0]',)),
@@ -135,11 +157,7 @@ def test_every_node_stops_cleanly_on_sigint_20_times() -> None:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
         for name, proc in procs.items():
-            try:
-                rest, _ = proc.communicate(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                rest, _ = proc.communicate()
+            rest = _communicate_or_dump(proc, 30.0)
             text = ''.join(outputs[name]) + rest
             bad = [line for line in text.splitlines() if '[ERROR]' in line or '[FATAL]' in line
                    or 'Traceback' in line]

@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CommanderStatus.msg"
   "msg/PushEvent.msg"
   "msg/PathTrace.msg"
+  "msg/NodeClaim.msg"
   "srv/GetPaddleTrajectory.srv"
   "srv/ApplyPush.srv"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs trajectory_msgs

@@ -9,6 +9,7 @@ core's types. /sbj/paddle_trajectory goes down to the controller; /sbj/joint_sta
 from __future__ import annotations
 
 from collections.abc import Sequence
+import faulthandler
 import gc
 import json
 import math
@@ -27,8 +28,9 @@ from rclpy.signals import SignalHandlerOptions
 from sbj_interfaces.msg import BallState, ImpactSchedule, PathTrace
 from sbj_model import ModelError, juggling_constants, load_params
 from sbj_model.limits import PaddleLimits
+from sbj_ros.claims import PLANT_ROLE, claim_before_acting
 from sbj_ros.convert import joint_state, raw_trajectory_knots, to_seconds, to_time
-from sbj_ros.node_main import NAMESPACE, StartupError
+from sbj_ros.node_main import NAMESPACE, StartupError, released_on_failure, teardown_watchdog
 from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, STATE_QOS
 from sbj_ros.trace import PathTracer
@@ -54,10 +56,16 @@ up, which a real drive never does. 0.1 s still stops a silent emulator."""
 class DriverNode(Node):
     """Hardware driver in place of the simulator (or, emulate:=true, against the emulator)."""
 
+    @released_on_failure
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('driver', namespace=NAMESPACE, **kwargs)
         self._declare_parameters()
         config, emulation, host_kind, priority = self._read_parameters()
+        # One plant per graph (sbj_ros.claims): a duplicate must not touch the drive at all,
+        # so the claims of the running nodes are awaited before anything else.
+        self.refusal: str | None = None
+        self.failed = threading.Event()  # the CAN side died or a duplicate: main() ends the node
+        self.claim = claim_before_acting(self, PLANT_ROLE, self._refuse)
         keep_all = bool(self.get_parameter('timing_records').value)
         self.config = config
         self._state_pub = self.create_publisher(JointState, 'joint_states', STATE_QOS)
@@ -76,9 +84,8 @@ class DriverNode(Node):
                                           on_sample=self._publish_sample,
                                           on_event=self._log_event, on_ball=on_ball,
                                           cycle_priority=priority, keep_all=keep_all)
-        self._rejections = 0
+        self._unparsed_trajectories = 0  # rejected before the CAN side saw them
         self._last_status: DriverStatus | None = None
-        self.failed = threading.Event()  # the CAN side died: main() ends the node
         self.tracer = PathTracer(self, 'driver')
         # The schedule: a sample right after each nominal impact, and the emulated ball.
         self.create_subscription(ImpactSchedule, 'impact_schedule', self._on_schedule,
@@ -244,19 +251,28 @@ class DriverNode(Node):
         received_ns = self.tracer.now_ns()
         parsed = raw_trajectory_knots(raw)
         if isinstance(parsed, str):
-            self._reject(f'trajectory rejected: {parsed}')
+            # Never reaches the CAN side: counted here (the CAN side counts its own refusals).
+            self._unparsed_trajectories += 1
+            self._warn_rejection(f'trajectory rejected: {parsed}')
             return
         # cubic Hermite of (z, z'): see controller.py
         stamp, (start, t, z, v, _accelerations) = parsed
         refusal = self.host.submit_trajectory(start, t.tolist(), z.tolist(), v.tolist())
         if refusal is not None:
-            self._reject(refusal)
+            self._warn_rejection(refusal)
             return
         self.tracer.send(None, stamp, [(PathTrace.PLAN_RECEIVED, received_ns),
                                        (PathTrace.PLAN_QUEUED, self.tracer.now_ns())])
 
-    def _reject(self, reason: str) -> None:
-        self._rejections += 1
+    def _refuse(self, sentence: str) -> None:
+        # Called in the executor: main() brings the axis to rest and exits 1.
+        self.refusal = sentence
+        host = getattr(self, 'host', None)  # None while the constructor awaits the claims
+        if host is not None and host.alive:
+            self.get_logger().error(f'refusing to run: {sentence}; stopping the axis')
+        self.failed.set()
+
+    def _warn_rejection(self, reason: str) -> None:
         self.get_logger().warning(reason, throttle_duration_sec=1.0)
 
     def _on_reset_fault(self, request: Trigger.Request,
@@ -321,7 +337,7 @@ class DriverNode(Node):
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [diagnostic_status(status, f'drive node {self.config.drive_node_id}',
-                                          self._rejections)]
+                                          self._unparsed_trajectories)]
         self._diag_pub.publish(array)
 
     # ---- shutdown
@@ -335,7 +351,7 @@ class DriverNode(Node):
 
 
 def diagnostic_status(status: DriverStatus, hardware_id: str = '',
-                      rejections: int = 0) -> DiagnosticStatus:
+                      unparsed_trajectories: int = 0) -> DiagnosticStatus:
     """Return the one DiagnosticStatus of the driver: drive state, cycle timing, watchdog."""
     controller = status.controller
     timing = status.timing
@@ -380,8 +396,9 @@ def diagnostic_status(status: DriverStatus, hardware_id: str = '',
         'watchdog: drive silent faults': str(counters['drive_silent_faults']),
         'watchdog: encoder silent faults': str(counters['encoder_silent_faults']),
         'drive faults': str(counters['drive_faults']),
-        'trajectories accepted/rejected': (f"{counters['trajectories_accepted']}/"
-                                           f"{counters['trajectories_rejected'] + rejections}"),
+        'trajectories accepted/rejected': (
+            f"{counters['trajectories_accepted']}/"
+            f"{counters['trajectories_rejected'] + unparsed_trajectories}"),
         'last rejection': controller['last_rejection'],
         'callback errors': str(counters['callback_errors'] + counters['cycle_errors']),
     }
@@ -412,6 +429,7 @@ def main(args: Sequence[str] | None = None) -> int:
         stop.set()
 
     previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # as run_node: where it hangs
     node: DriverNode | None = None
     code = 0
     try:
@@ -433,8 +451,12 @@ def main(args: Sequence[str] | None = None) -> int:
             report = node.shutdown_axis()
             print('FINAL ' + json.dumps(report.as_dict()), flush=True)
             code = 0 if report.at_rest else 3
-            node.destroy_node()
-        rclpy.try_shutdown()
+            if node.refusal is not None:
+                code = 1
+        with teardown_watchdog(code):  # the axis is at rest: rclpy's teardown may not hang
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     return code

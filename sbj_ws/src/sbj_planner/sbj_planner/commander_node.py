@@ -27,6 +27,7 @@ from sbj_model import (
     params_hash,
     transition_problem,
 )
+from sbj_ros.claims import claim_before_acting, refuse_and_stop
 from sbj_ros.convert import (
     PADDLE_JOINT,
     pendulum_of,
@@ -34,7 +35,7 @@ from sbj_ros.convert import (
     to_time,
     trajectory_knots,
 )
-from sbj_ros.node_main import NAMESPACE, StartupError, run_node
+from sbj_ros.node_main import NAMESPACE, StartupError, released_on_failure, run_node
 from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, LATCHED_QOS, STATE_QOS
 from sbj_ros.trace import PathTracer
@@ -108,8 +109,11 @@ def answer_plan(response: GetPaddleTrajectory.Response) -> PaddlePlan | str:
 class CommanderNode(Node):
     """Publishes /sbj/paddle_trajectory and /sbj/impact_schedule from the supervisor."""
 
+    @released_on_failure
     def __init__(self, context: Context | None = None) -> None:
         super().__init__('commander', namespace=NAMESPACE, context=context)
+        # One per graph, and a duplicate must not act at all (sbj_ros.claims).
+        self.claim = claim_before_acting(self, 'commander', refuse_and_stop(self))
         params_file = declare(self, 'model_params_file', '',
                               'Model parameter file; empty: the nominal file of sbj_model.',
                               read_only=True).value

@@ -9,8 +9,9 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sbj_interfaces.msg import ImpactDeviation, ImpactSchedule, PathTrace
+from sbj_ros.claims import RoleClaim, refuse_and_stop
 from sbj_ros.convert import pendulum_of, to_seconds, to_time
-from sbj_ros.node_main import NAMESPACE, run_node
+from sbj_ros.node_main import NAMESPACE, released_on_failure, run_node
 from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, STATE_QOS
 from sbj_ros.trace import PathTracer, ns_of_time
@@ -31,6 +32,7 @@ GIVE_UP_CHECK_S = 0.01
 class DeviationNode(Node):
     """Publishes /sbj/impact_deviation at each scheduled nominal impact."""
 
+    @released_on_failure
     def __init__(self, context: Context | None = None) -> None:
         super().__init__('deviation', namespace=NAMESPACE, context=context)
         max_gap_s = declare(
@@ -49,6 +51,8 @@ class DeviationNode(Node):
                                  COMMAND_QOS)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.create_timer(GIVE_UP_CHECK_S, self.on_tick)
+        # One per graph: a second one refuses to run (sbj_ros.claims).
+        self.claim = RoleClaim(self, 'deviation', refuse_and_stop(self))
         declare_priority(self)
         self.get_logger().info('deviation node up')
 

@@ -14,8 +14,9 @@ from rclpy.node import Node
 from sbj_interfaces.msg import PathTrace
 from sbj_interfaces.srv import GetPaddleTrajectory
 from sbj_model import ModelError, load_params, params_hash, striking_acceleration
+from sbj_ros.claims import RoleClaim, refuse_and_stop
 from sbj_ros.convert import PADDLE_JOINT, paddle_trajectory, to_seconds, to_time
-from sbj_ros.node_main import NAMESPACE, StartupError, run_node
+from sbj_ros.node_main import NAMESPACE, StartupError, released_on_failure, run_node
 from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import LATCHED_QOS
 from sbj_ros.trace import PathTracer
@@ -43,6 +44,7 @@ START_TIME_MAX_S = 2.0**31 - 10.0
 class TableServer(Node):
     """Holds one table per amplitude; answers transition requests from the commander."""
 
+    @released_on_failure
     def __init__(self, context: Context | None = None) -> None:
         super().__init__('tables', namespace=NAMESPACE, context=context)
         params_file = declare(self, 'model_params_file', '',
@@ -75,6 +77,8 @@ class TableServer(Node):
         # The trace goes out after rclpy has sent the answer: the guard condition runs next.
         self.trace_ready = self.create_guard_condition(self.publish_traces)
         self.create_service(GetPaddleTrajectory, 'get_paddle_trajectory', self.on_request)
+        # One per graph: a second one refuses to run (sbj_ros.claims).
+        self.claim = RoleClaim(self, 'tables', refuse_and_stop(self))
         declare_priority(self)
         missing = self.load_existing()
         self.publish_available()

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+import contextlib
+import faulthandler
+import functools
 import gc
+import os
 import signal
 import sys
 import threading
+from typing import Any, TypeVar
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -18,6 +23,29 @@ NAMESPACE = '/sbj'
 
 class StartupError(Exception):
     """A node cannot start with the parameters it was given; the message says why."""
+
+
+InitT = TypeVar('InitT', bound=Callable[..., None])
+
+
+def released_on_failure(init: InitT) -> InitT:
+    """Decorate a node's __init__: if it raises, the node's entities are destroyed first.
+
+    Else a node that failed half-way (a bad parameter) keeps its publishers on the graph for
+    as long as its object lives, its role claim among them (sbj_ros.claims), and the next
+    node of that role in the process would refuse to run.
+    """
+
+    @functools.wraps(init)
+    def wrapper(self: Node, *args: Any, **kwargs: Any) -> None:
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            with contextlib.suppress(Exception):  # Node.__init__ itself may have failed
+                Node.destroy_node(self)
+            raise
+
+    return wrapper  # type: ignore[return-value]
 
 
 #: Set by SIGINT; the spin loop looks at it at least every STOP_POLL_S.
@@ -41,6 +69,9 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
     # Python's default would raise KeyboardInterrupt wherever the main thread is, even inside
     # a destructor ("Exception ignored in Future.__del__"). The shutdown is the whole stop.
     signal.signal(signal.SIGINT, _stop_requested)
+    # A node that does not stop can be asked where it hangs: `kill -USR1 <pid>` prints every
+    # thread's stack to stderr (the tests do so before they kill a node that hung).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     node: Node | None = None
     executor: SingleThreadedExecutor | None = None
@@ -75,11 +106,43 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
         if rclpy.ok():
             raise
     finally:
-        # As rclpy.spin does: the node leaves the executor, the executor is not shut down
-        # (shutting it down after a SIGINT has shut the context down crashed 1 stop in 25).
-        if executor is not None and node is not None:
-            executor.remove_node(node)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        code = int(getattr(node, 'exit_code', 0))
+        with teardown_watchdog(code):
+            # As rclpy.spin does: the node leaves the executor, the executor is not shut down
+            # (shutting it down after a SIGINT has shut the context down crashed 1 stop in 25).
+            if executor is not None and node is not None:
+                executor.remove_node(node)
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return int(getattr(node, 'exit_code', 0))
+
+
+#: How long the teardown of rclpy may take before the process exits without it [s].
+TEARDOWN_TIMEOUT_S = 10.0
+
+
+@contextlib.contextmanager
+def teardown_watchdog(code: int, timeout_s: float = TEARDOWN_TIMEOUT_S) -> Iterator[None]:
+    """Exit the process with `code` if the block (rclpy's teardown) hangs for timeout_s.
+
+    Seen about once in 100 stops: destroy_node() never returned from destroying the node's
+    type-description service (the thread stacks, printed by the tests' SIGUSR1, showed no
+    other Python thread). The node's work has ended by then, and the graph entries go with
+    the process, so the stop goes on without the teardown and says so.
+    """
+    done = threading.Event()
+
+    def watch() -> None:
+        if not done.wait(timeout_s):
+            print(f'[WARN] the stop hung for {timeout_s:g} s inside rclpy\'s teardown; exiting '
+                  'without it', file=sys.stderr, flush=True)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+            os._exit(code)
+
+    watcher = threading.Thread(target=watch, name='teardown watchdog', daemon=True)
+    watcher.start()
+    try:
+        yield
+    finally:
+        done.set()

@@ -45,3 +45,12 @@ TRACE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+#: Role claims (/sbj/claims, sbj_ros.claims): a late joiner gets every running node's claim
+#: (each writer keeps its one claim; the reader is deep enough for a graph's worth at once).
+CLAIM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=20,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)

@@ -24,8 +24,9 @@ from sbj_interfaces.msg import ImpactSchedule, PathTrace, PushEvent
 from sbj_interfaces.srv import ApplyPush
 from sbj_model import ModelError, juggling_constants, load_params
 from sbj_model.trajectory import PaddleTrajectory, TrajectoryError
+from sbj_ros.claims import PLANT_ROLE, claim_before_acting, refuse_and_stop
 from sbj_ros.convert import joint_state, raw_trajectory_knots, to_seconds, to_time
-from sbj_ros.node_main import NAMESPACE, StartupError, run_node
+from sbj_ros.node_main import NAMESPACE, StartupError, released_on_failure, run_node
 from sbj_ros.params import declare, declare_priority
 from sbj_ros.qos import COMMAND_QOS, MARKER_QOS, STATE_QOS
 from sbj_ros.realtime import set_thread_priority
@@ -51,8 +52,11 @@ MAX_SAMPLE_TIMES = 8
 class SimNode(Node):
     """Simulated SBJ in place of the driver."""
 
+    @released_on_failure
     def __init__(self, context: Context | None = None) -> None:
         super().__init__('sim', namespace=NAMESPACE, context=context)
+        # One per graph, and a duplicate must not act at all (sbj_ros.claims).
+        self.claim = claim_before_acting(self, PLANT_ROLE, refuse_and_stop(self))
         planning_file = declare(self, 'model_params_file', '',
                                 'Planning model parameter file (for the ball\'s nominal '
                                 'flight); empty: the nominal file of sbj_model.',
