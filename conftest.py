@@ -7,7 +7,9 @@ import contextlib
 import fcntl
 import os
 from pathlib import Path
+import shutil
 import signal
+import subprocess
 import tempfile
 import time
 from typing import IO, Any
@@ -54,6 +56,15 @@ def wait_for(condition: Callable[[], bool], timeout_s: float, spin: Callable[[],
         if time.monotonic() > deadline:
             raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
         spin()
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _stop_the_ros2_daemon() -> Iterator[None]:
+    """Stop this session's `ros2` daemon at the end (the verbs start one for its domain)."""
+    yield
+    ros2 = shutil.which('ros2')
+    if ros2 is not None:
+        subprocess.run([ros2, 'daemon', 'stop'], capture_output=True, timeout=60, check=False)
 
 
 @pytest.fixture

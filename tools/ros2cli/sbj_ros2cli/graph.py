@@ -1,4 +1,4 @@
-"""The ROS side shared by the verbs: a short-lived node, graph waits, QoS choice, service calls."""
+"""The ROS side shared by the verbs: the graph through the daemon or a node of their own."""
 
 from __future__ import annotations
 
@@ -7,23 +7,50 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 import os
 import time
-from typing import Any
-
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
+from typing import TYPE_CHECKING, Any, Protocol
 
 from .errors import Ros2CliError
 
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+
 # A fresh process on ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST usually sees the graph within
-# 0.5 s but now and then needs 2-3 s; stock ros2cli has a daemon that already knows the graph.
+# 0.5 s but now and then needs 2-3 s (the running participants re-announce every 3 s).
 DISCOVERY_GRACE_S = 3.0
 POLL_S = 0.05
-# The graph counts as discovered once it has not changed for this long.
+# The graph counts as discovered once it has not changed for this long (with --spin-time).
 STABLE_S = 0.3
+SPIN_TIME_HELP = ('Spin time in seconds to wait for discovery (only applies when not using an '
+                  'already running daemon; default: until the graph is complete, 3.5 s)')
+
+
+class GraphView(Protocol):
+    """What the verbs ask of the graph: DirectNode (their own node) or DaemonView."""
+
+    own_name: str
+
+    def node_names(self, include_hidden: bool = False) -> list[str]:
+        """Return the full names of the nodes, sorted."""
+
+    def topic_names_and_types(self) -> list[tuple[str, list[str]]]:
+        """Return the topics with their types."""
+
+    def service_names_and_types(self) -> list[tuple[str, list[str]]]:
+        """Return the services with their types."""
+
+    def settle_graph(self, spin_time_s: float | None) -> None:
+        """Wait until the graph is complete (None) or as --spin-time says."""
+
+    def wait_for_node(self, name: str, timeout_s: float, include_hidden: bool = True
+                      ) -> bool:
+        """Wait up to timeout_s for the node; return whether it is on the graph."""
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout_s: float | None = None,
+             *, resend_after_s: float | None = None) -> Any:
+        """Call a service; return its response (raise Ros2CliError on a timeout)."""
 
 
 @dataclass
@@ -33,6 +60,7 @@ class DirectNode:
     context: Context
     node: Node
     executor: SingleThreadedExecutor
+    started: float  # time.monotonic() at the node's creation
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float | None) -> bool:
         """Spin until condition() holds; False when timeout_s ran out first."""
@@ -43,25 +71,43 @@ class DirectNode:
             self.executor.spin_once(timeout_sec=POLL_S)
         return True
 
+    @property
+    def own_name(self) -> str:
+        """Return the full name of this command's own node."""
+        return self.node.get_fully_qualified_name()
+
     def node_names(self, include_hidden: bool = False) -> list[str]:
         """Return the full names of the nodes in the graph, sorted."""
-        names = {
-            full_name(name, namespace)
-            for name, namespace in self.node.get_node_names_and_namespaces()
-        }
-        return sorted(n for n in names if include_hidden or not is_hidden(n))
+        return _node_names(self.node.get_node_names_and_namespaces(), include_hidden)
+
+    def topic_names_and_types(self) -> list[tuple[str, list[str]]]:
+        """Return the topics of the graph with their types."""
+        return self.node.get_topic_names_and_types()
+
+    def service_names_and_types(self) -> list[tuple[str, list[str]]]:
+        """Return the services of the graph with their types."""
+        return self.node.get_service_names_and_types()
 
     def wait_for_node(self, name: str, timeout_s: float, include_hidden: bool = True) -> bool:
         """Poll the graph for the node, allowing for slow discovery."""
         return self.spin_until(
             lambda: name in self.node_names(include_hidden), timeout_s + DISCOVERY_GRACE_S)
 
-    def settle_graph(self, spin_time_s: float) -> None:
-        """Spin for discovery: at least spin_time_s, then until the graph stops changing.
+    def settle_graph(self, spin_time_s: float | None) -> None:
+        """Spin for discovery until the graph is complete (spin_time_s None), or the old way.
 
-        Gives up changing after DISCOVERY_GRACE_S more, and waits that long when no other node
-        shows up at all.
+        None: COMPLETE_AFTER_S from the node's start, one announcement period of every
+        running participant and the endpoints' exchange; a shorter wait can miss whole
+        nodes (measured: 1.6-3.8 s for some of four). Given: at least spin_time_s, then until
+        the graph stops changing, giving up after DISCOVERY_GRACE_S more.
         """
+        from .daemon import COMPLETE_AFTER_S
+
+        if spin_time_s is None:
+            left = COMPLETE_AFTER_S - (time.monotonic() - self.started)
+            if left > 0:
+                self.spin_until(lambda: False, left)
+            return
         own = self.node.get_fully_qualified_name()
         started = time.monotonic()
         last: tuple[object, ...] = ()
@@ -140,6 +186,13 @@ def direct_node(name: str | None = None) -> Iterator[DirectNode]:
     No rclpy signal handlers: Ctrl-C raises KeyboardInterrupt, which the entry point turns into
     exit code 2 as ros2cli does.
     """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+
+    started = time.monotonic()
     context = Context()
     rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = Node(name or f'_ros2cli_{os.getpid()}', context=context,
@@ -147,11 +200,100 @@ def direct_node(name: str | None = None) -> Iterator[DirectNode]:
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:
-        yield DirectNode(context, node, executor)
+        yield DirectNode(context, node, executor, started)
     finally:
         executor.shutdown(timeout_sec=0.1)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+class DaemonView:
+    """The graph as the daemon knows it (sbj_ros2cli.daemon): complete, and at once."""
+
+    def __init__(self, client: Any) -> None:
+        self._client = client
+        self._graph: dict[str, Any] | None = None
+
+    def _snapshot(self, fresh: bool = False) -> dict[str, Any]:
+        if self._graph is None or fresh:
+            self._graph = self._client.request('graph')
+        return self._graph
+
+    #: No node of this command's own on the graph (the daemon's is listed, hidden, as stock).
+    own_name = ''
+
+    def node_names(self, include_hidden: bool = False) -> list[str]:
+        """Return the full names of the nodes in the graph, sorted."""
+        return _node_names(self._snapshot()['nodes'], include_hidden)
+
+    def topic_names_and_types(self) -> list[tuple[str, list[str]]]:
+        """Return the topics of the graph with their types."""
+        return [(n, list(t)) for n, t in self._snapshot()['topics']]
+
+    def service_names_and_types(self) -> list[tuple[str, list[str]]]:
+        """Return the services of the graph with their types."""
+        return [(n, list(t)) for n, t in self._snapshot()['services']]
+
+    def settle_graph(self, spin_time_s: float | None) -> None:
+        """Nothing to wait for: the daemon answers only once its graph is complete."""
+        self._snapshot(fresh=True)
+
+    def wait_for_node(self, name: str, timeout_s: float, include_hidden: bool = True) -> bool:
+        """Ask the daemon until it knows the node, for timeout_s and one announcement period.
+
+        A node that started a moment ago can take up to the period to be discovered.
+        """
+        from .daemon import COMPLETE_AFTER_S
+
+        deadline = time.monotonic() + timeout_s + COMPLETE_AFTER_S
+        while name not in _node_names(self._snapshot(fresh=True)['nodes'], include_hidden):
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(POLL_S)
+        return True
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout_s: float | None = None,
+             *, resend_after_s: float | None = None) -> Any:
+        """Have the daemon call the service; return the response (as DirectNode.call)."""
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        module = srv_type.__module__.split('.')
+        type_name = f'{module[0]}/{module[1]}/{srv_type.__name__}'
+        answer = self._client.request('call', type_name, name, serialize_message(request),
+                                      5.0 + DISCOVERY_GRACE_S, timeout_s, resend_after_s)
+        return deserialize_message(answer, srv_type.Response)
+
+
+@contextmanager
+def graph_view(no_daemon: bool = False) -> Iterator[GraphView]:
+    """Yield the graph through the daemon (started if need be), or a node of this command's.
+
+    no_daemon, or a daemon that cannot start (the reason goes to stderr), gives the node of
+    its own, which waits COMPLETE_AFTER_S for a complete graph.
+    """
+    if not no_daemon:
+        from . import daemon
+
+        try:
+            client = daemon.connect_or_start()
+        except Ros2CliError as err:
+            import sys
+
+            print(f'WARNING: {err}; going on without the daemon', file=sys.stderr)
+        else:
+            try:
+                yield DaemonView(client)
+            finally:
+                client.close()
+            return
+    with direct_node() as dn:
+        yield dn
+
+
+def _node_names(names_and_namespaces: Iterable[tuple[str, str]],
+                include_hidden: bool) -> list[str]:
+    names = {full_name(name, namespace) for name, namespace in names_and_namespaces}
+    return sorted(n for n in names if include_hidden or not is_hidden(n))
 
 
 def full_name(name: str, namespace: str) -> str:
@@ -176,6 +318,13 @@ def adapted_qos(offered: Iterable[QoSProfile], depth: int,
     Start from the sensor-data preset (best effort, volatile); ask for RELIABLE or TRANSIENT_LOCAL
     only when every publisher offers it. Explicit choices override.
     """
+    from rclpy.qos import (
+        DurabilityPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+        qos_profile_sensor_data,
+    )
+
     profiles = list(offered)
     qos = QoSProfile(depth=depth, reliability=qos_profile_sensor_data.reliability,
                      durability=qos_profile_sensor_data.durability)

@@ -3,31 +3,34 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import signal
 import sys
 
-from . import bag, node, param, run, service, topic
 from .errors import Ros2CliError
 
-COMMANDS = (bag, node, param, run, service, topic)
+#: The commands, one module each, imported only when used: `ros2 node list` through the
+#: daemon then loads no rclpy, rosbags or numpy (0.58 s of imports for all of them).
+COMMANDS = ('bag', 'daemon', 'node', 'param', 'run', 'service', 'topic')
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Return the parser of `ros2` with all its commands."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Return the parser of `ros2` with all its commands, or with `only` that one."""
     parser = argparse.ArgumentParser(
         prog='ros2',
         description='ros2 is an extensible command-line tool for ROS 2. (This is the small '
                     'sbj_ros2cli subset for installs without ros2cli.)')
     subparsers = parser.add_subparsers(title='Commands', metavar='Call `ros2 <command> -h` '
                                        'for more detailed usage.')
-    for command in COMMANDS:
-        command.add_arguments(subparsers)
+    for command in COMMANDS if only is None else (only,):
+        importlib.import_module(f'{__package__}.{command}').add_arguments(subparsers)
     return parser
 
 
 def run_command(argv: list[str] | None = None) -> int | str:
     """Parse argv and run the command; return the exit code or the error message."""
-    parser = build_parser()
+    words = sys.argv[1:] if argv is None else argv
+    parser = build_parser(words[0] if words and words[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     command = getattr(args, 'main', None)
     if command is None:

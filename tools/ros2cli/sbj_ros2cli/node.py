@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .graph import direct_node
+from .graph import SPIN_TIME_HELP, graph_view
 
 
 def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -16,17 +16,19 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     sub.add_argument('-a', '--all', action='store_true', help='Display all nodes even hidden ones')
     sub.add_argument('-c', '--count-nodes', action='store_true',
                      help='Only display the number of nodes discovered')
-    sub.add_argument('--spin-time', type=float, default=1.0,
-                     help='Spin time in seconds to wait for discovery (default: 1.0)')
+    sub.add_argument('--spin-time', type=float, default=None,
+                     help=SPIN_TIME_HELP)
+    sub.add_argument('--no-daemon', action='store_true',
+                     help='Do not spawn nor use an already running daemon')
     sub.set_defaults(main=list_main)
 
 
 def list_main(args: argparse.Namespace) -> int | str:
     """Print the full names of the nodes, sorted."""
-    with direct_node() as dn:
-        dn.settle_graph(args.spin_time)
-        own = dn.node.get_fully_qualified_name()
-        names = [n for n in dn.node_names(include_hidden=args.all) if n != own]
+    with graph_view(args.no_daemon) as graph:
+        graph.settle_graph(args.spin_time)
+        own = graph.own_name
+        names = [n for n in graph.node_names(include_hidden=args.all) if n != own]
     if args.count_nodes:
         print(len(names))
     else:

@@ -15,14 +15,12 @@ from rcl_interfaces.srv import (
     ListParameters,
     SetParameters,
 )
-from rclpy.parameter import (
-    PARAMETER_SEPARATOR_STRING,
-    get_parameter_value,
-    parameter_dict_from_yaml_file,
-)
 import yaml
 
-from .graph import DirectNode, absolute_name, direct_node
+from .graph import GraphView, absolute_name, graph_view
+
+#: rclpy's PARAMETER_SEPARATOR_STRING (not imported: rclpy.parameter loads all of rclpy).
+PARAMETER_SEPARATOR = '.'
 
 TYPE_NAMES = {
     ParameterType.PARAMETER_BOOL: 'boolean',
@@ -53,6 +51,8 @@ GET_LABELS = {
 
 def typed_value(text: str) -> ParameterValue:
     """Type a command-line VALUE exactly as `ros2 param set` does (YAML 1.1 via rclpy)."""
+    from rclpy.parameter import get_parameter_value  # rclpy's own typing of a value
+
     return get_parameter_value(string_value=text)
 
 
@@ -79,7 +79,7 @@ def nest_dotted(flat: dict[str, Any]) -> dict[str, Any]:
     """Nest 'a.b.c: v' into {'a': {'b': {'c': v}}} as `ros2 param dump` does."""
     nested: dict[str, Any] = {}
     for name, value in flat.items():
-        *parents, leaf = name.split(PARAMETER_SEPARATOR_STRING)
+        *parents, leaf = name.split(PARAMETER_SEPARATOR)
         level = nested
         for parent in parents:
             level = level.setdefault(parent, {})
@@ -140,6 +140,8 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         sub.add_argument('--timeout', metavar='N', type=int, default=1,
                          help='Wait for N seconds until node becomes available '
                               '(default %(default)s sec)')
+        sub.add_argument('--no-daemon', action='store_true',
+                         help='Do not spawn nor use an already running daemon')
         sub.set_defaults(main=func)
         return sub
 
@@ -170,26 +172,26 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 RESEND_AFTER_S = 2.0
 
 
-def _call(dn: DirectNode, srv_type: Any, name: str, request: Any) -> Any:
+def _call(dn: GraphView, srv_type: Any, name: str, request: Any) -> Any:
     return dn.call(srv_type, name, request, resend_after_s=RESEND_AFTER_S)
 
 
-def _node_or_error(dn: DirectNode, args: argparse.Namespace) -> str | None:
+def _node_or_error(dn: GraphView, args: argparse.Namespace) -> str | None:
     name = absolute_name(args.node_name)
     return name if dn.wait_for_node(name, args.timeout, args.include_hidden_nodes) else None
 
 
 def list_main(args: argparse.Namespace) -> int | str:
     """List parameter names, sorted, two spaces in; with a header line per node for all nodes."""
-    with direct_node() as dn:
+    with graph_view(args.no_daemon) as dn:
         if args.node_name:
             name = _node_or_error(dn, args)
             if name is None:
                 return 'Node not found'
             nodes = [name]
         else:
-            dn.settle_graph(1.0)
-            services = {n for n, _ in dn.node.get_service_names_and_types()}
+            dn.settle_graph(None)
+            services = {n for n, _ in dn.service_names_and_types()}
             nodes = [n for n in dn.node_names(args.include_hidden_nodes)
                      if f'{n.rstrip("/")}/list_parameters' in services]
         pattern = re.compile(args.filter_regex) if args.filter_regex else None
@@ -213,7 +215,7 @@ def list_main(args: argparse.Namespace) -> int | str:
 
 def get_main(args: argparse.Namespace) -> int | str:
     """Print one parameter value with its type label."""
-    with direct_node() as dn:
+    with graph_view(args.no_daemon) as dn:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
@@ -228,7 +230,7 @@ def get_main(args: argparse.Namespace) -> int | str:
 def set_main(args: argparse.Namespace) -> int | str:
     """Set one parameter; report the node's verdict (exit 0 either way, as stock)."""
     parameter = Parameter(name=args.parameter_name, value=typed_value(args.value))
-    with direct_node() as dn:
+    with graph_view(args.no_daemon) as dn:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
@@ -241,7 +243,7 @@ def set_main(args: argparse.Namespace) -> int | str:
 
 def dump_main(args: argparse.Namespace) -> int | str:
     """Print all parameters of the node as a parameter file."""
-    with direct_node() as dn:
+    with graph_view(args.no_daemon) as dn:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
@@ -255,10 +257,12 @@ def dump_main(args: argparse.Namespace) -> int | str:
 
 def load_main(args: argparse.Namespace) -> int | str:
     """Set the parameters of a parameter file on the node, one line per parameter."""
-    with direct_node() as dn:
+    with graph_view(args.no_daemon) as dn:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'
+        from rclpy.parameter import parameter_dict_from_yaml_file
+
         parameters = list(parameter_dict_from_yaml_file(
             args.parameter_file, use_wildcard=not args.no_use_wildcard).values())
         response = _call(dn, SetParameters, f'{node_name}/set_parameters',
@@ -271,7 +275,7 @@ def load_main(args: argparse.Namespace) -> int | str:
 
 def describe_main(args: argparse.Namespace) -> int | str:
     """Print the descriptors of the named parameters."""
-    with direct_node() as dn:
+    with graph_view(args.no_daemon) as dn:
         node_name = _node_or_error(dn, args)
         if node_name is None:
             return 'Node not found'

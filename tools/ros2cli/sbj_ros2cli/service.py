@@ -8,7 +8,7 @@ import time
 import yaml
 
 from . import msgyaml
-from .graph import absolute_name, direct_node, is_hidden
+from .graph import SPIN_TIME_HELP, absolute_name, direct_node, graph_view, is_hidden
 
 
 def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -23,8 +23,10 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                      help='Only display the number of services discovered')
     sub.add_argument('--include-hidden-services', action='store_true',
                      help='Consider hidden services as well')
-    sub.add_argument('--spin-time', type=float, default=1.0,
-                     help='Spin time in seconds to wait for discovery (default: 1.0)')
+    sub.add_argument('--spin-time', type=float, default=None,
+                     help=SPIN_TIME_HELP)
+    sub.add_argument('--no-daemon', action='store_true',
+                     help='Do not spawn nor use an already running daemon')
     sub.set_defaults(main=list_main)
     sub = verbs.add_parser('call', help='Call a service')
     sub.add_argument('service_name',
@@ -39,13 +41,13 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 def list_main(args: argparse.Namespace) -> int | str:
     """Print the services of the graph, sorted."""
-    with direct_node() as dn:
-        dn.settle_graph(args.spin_time)
-        own = dn.node.get_fully_qualified_name()
+    with graph_view(args.no_daemon) as graph:
+        graph.settle_graph(args.spin_time)
+        own = graph.own_name
         lines = [f'{name} [{", ".join(types)}]' if args.show_types else name
-                 for name, types in sorted(dn.node.get_service_names_and_types())
+                 for name, types in sorted(graph.service_names_and_types())
                  if (args.include_hidden_services or not is_hidden(name))
-                 and not name.startswith(f'{own}/')]
+                 and not (own and name.startswith(f'{own}/'))]
     if args.count_services:
         print(len(lines))
     else:

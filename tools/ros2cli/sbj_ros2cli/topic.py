@@ -6,18 +6,19 @@ import argparse
 from dataclasses import dataclass, field
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rclpy.qos import DurabilityPolicy, QoSPresetProfiles, QoSProfile, ReliabilityPolicy
-import yaml
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
 
-from . import msgyaml
 from .graph import (
     DISCOVERY_GRACE_S,
+    SPIN_TIME_HELP,
     DirectNode,
     absolute_name,
     adapted_qos,
     direct_node,
+    graph_view,
     is_hidden,
 )
 
@@ -61,8 +62,10 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                      help='Only display the number of topics discovered')
     sub.add_argument('--include-hidden-topics', action='store_true',
                      help='Consider hidden topics as well')
-    sub.add_argument('--spin-time', type=_positive_float, default=1.0,
-                     help='Spin time in seconds to wait for discovery (default: 1.0)')
+    sub.add_argument('--spin-time', type=_positive_float, default=None,
+                     help=SPIN_TIME_HELP)
+    sub.add_argument('--no-daemon', action='store_true',
+                     help='Do not spawn nor use an already running daemon')
     sub.set_defaults(main=list_main)
 
     sub = verbs.add_parser('echo', help='Output messages from a topic')
@@ -141,9 +144,9 @@ def list_lines(names_and_types: list[tuple[str, list[str]]], show_types: bool,
 
 def list_main(args: argparse.Namespace) -> int | str:
     """Print the topics of the graph."""
-    with direct_node() as dn:
-        dn.settle_graph(args.spin_time)
-        lines = list_lines(dn.node.get_topic_names_and_types(), args.show_types,
+    with graph_view(args.no_daemon) as graph:
+        graph.settle_graph(args.spin_time)
+        lines = list_lines(graph.topic_names_and_types(), args.show_types,
                            args.include_hidden_topics)
     if args.count_topics:
         print(len(lines))
@@ -154,6 +157,8 @@ def list_main(args: argparse.Namespace) -> int | str:
 
 
 def _message_class(dn: DirectNode, topic: str, given: str | None) -> Any:
+    from . import msgyaml
+
     """Return the class for the topic: the given type or the one the graph knows, waiting."""
     if given is not None:
         return msgyaml.import_type(given)
@@ -169,6 +174,8 @@ def _message_class(dn: DirectNode, topic: str, given: str | None) -> Any:
 
 def echo_main(args: argparse.Namespace) -> int | str:
     """Print each message as YAML followed by '---'."""
+    from . import msgyaml
+
     topic = absolute_name(args.topic_name)
     truncate = None if args.full_length else args.truncate_length
     received: list[bool] = []
@@ -230,6 +237,8 @@ class RateMonitor:
 
 def hz_main(args: argparse.Namespace) -> int | str:
     """Print the receive rate of a topic about once a second."""
+    from rclpy.qos import QoSPresetProfiles
+
     topic = absolute_name(args.topic_name)
     monitor = RateMonitor(args.window_size)
     with direct_node() as dn:
@@ -251,6 +260,8 @@ def hz_main(args: argparse.Namespace) -> int | str:
 
 def publisher_qos(args: argparse.Namespace) -> QoSProfile:
     """Return the QoS of `ros2 topic pub`: the default profile with the given overrides."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     qos = QoSProfile(depth=args.qos_depth)
     if args.qos_reliability is not None:
         qos.reliability = ReliabilityPolicy[args.qos_reliability.upper()]
@@ -261,6 +272,10 @@ def publisher_qos(args: argparse.Namespace) -> QoSProfile:
 
 def pub_main(args: argparse.Namespace) -> int | str:
     """Publish a message built from YAML values once, N times or at a rate until Ctrl-C."""
+    import yaml
+
+    from . import msgyaml
+
     times = 1 if args.once else args.times
     wait_matching = (args.wait_matching_subscriptions
                      if args.wait_matching_subscriptions is not None else int(times != 0))

@@ -87,3 +87,22 @@ class SpinningNode:
 def spinning_node() -> Iterator[type[SpinningNode]]:
     """Give tests the SpinningNode class (conftest modules are not importable)."""
     yield SpinningNode
+
+
+@pytest.fixture(scope='session')
+def wait_listed(ros2: Callable[..., subprocess.CompletedProcess[str]]
+                ) -> Callable[[list[str], str], None]:
+    """Return wait(argv, name): run `ros2 ARGV` until its output lists name (at most 20 s).
+
+    A node that started a moment ago is discovered within one announcement period (3 s), by
+    the daemon as by any participant: a test waits for that, as a user would, before it
+    looks at the node's details.
+    """
+    import time
+
+    def wait(argv: list[str], name: str) -> None:
+        deadline = time.monotonic() + 20.0
+        while name not in ros2(*argv).stdout.split():
+            assert time.monotonic() < deadline, f'`ros2 {" ".join(argv)}` never listed {name}'
+
+    return wait

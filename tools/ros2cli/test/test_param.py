@@ -102,7 +102,7 @@ def test_describe_layout() -> None:
 # ---- against a node --------------------------------------------------------------------------
 
 @pytest.fixture(scope='module')
-def test_node(spinning_node: Any) -> Iterator[Any]:
+def test_node(spinning_node: Any, wait_listed: Any) -> Iterator[Any]:
     """Run /sbj/test with amplitude_deg, a DOUBLE limited to 20..30."""
     holder = spinning_node('test', namespace='/sbj')
     holder.node.declare_parameter('amplitude_deg', 22.0, ParameterDescriptor(
@@ -111,6 +111,7 @@ def test_node(spinning_node: Any) -> Iterator[Any]:
     holder.node.declare_parameter('gains.kp', 2.0)
     holder.node.declare_parameter('port', 'can0', ParameterDescriptor(read_only=True))
     holder.start()
+    wait_listed(['node', 'list'], '/sbj/test')
     yield holder
     holder.stop()
 

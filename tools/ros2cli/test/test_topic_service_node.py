@@ -20,7 +20,7 @@ Ros2 = Callable[..., subprocess.CompletedProcess[str]]
 
 
 @pytest.fixture(scope='module')
-def graph(spinning_node: Any) -> Iterator[Any]:
+def graph(spinning_node: Any, wait_listed: Any) -> Iterator[Any]:
     """Run /sbj/talker: JointState at 20 Hz (sensor data), a String sink and a SetBool service."""
     holder = spinning_node('talker', namespace='/sbj')
     node = holder.node
@@ -37,6 +37,8 @@ def graph(spinning_node: Any) -> Iterator[Any]:
 
     node.create_service(SetBool, '/sbj/talker/enable', enable)
     holder.start()
+    wait_listed(['topic', 'list'], '/sbj/test_states')
+    wait_listed(['service', 'list'], '/sbj/talker/enable')
     yield holder
     holder.stop()
 
