@@ -22,6 +22,36 @@ def ros2(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
                           check=False)
 
 
+def start_executable(package: str, executable: str, *args: str) -> subprocess.Popen[str]:
+    """Start a node's installed executable directly, output piped (text).
+
+    Each arg is a parameter (`name:=value`, passed with -p) or, starting with `__`, a
+    remapping (`__ns:=/rig2`, passed with -r).
+    """
+    from ament_index_python.packages import get_package_prefix
+
+    argv = [f'{get_package_prefix(package)}/lib/{package}/{executable}']
+    if args:
+        argv += ['--ros-args', *[a for p in args
+                                 for a in ('-r' if p.startswith('__') else '-p', p)]]
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def until_up(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> list[str]:
+    """Read a node's output until its start-up line ('... up'); return the lines read."""
+    assert proc.stdout is not None
+    lines = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if ' up' in line:
+            break
+    return lines
+
+
 def build_tables(amplitudes_deg: Sequence[float]) -> None:
     """Make sure the tables exist in the user cache (built once per machine)."""
     result = ros2('run', 'sbj_planner', 'build_tables', '--amplitudes-deg',

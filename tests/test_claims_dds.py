@@ -6,6 +6,7 @@ import signal
 import subprocess
 import time
 
+from graph_harness import start_executable, until_up
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -20,27 +21,8 @@ NODES = {
 
 
 def _start(name: str) -> subprocess.Popen[str]:
-    from ament_index_python.packages import get_package_prefix
-
     package, executable, params = NODES[name]
-    argv = [f'{get_package_prefix(package)}/lib/{package}/{executable}']
-    if params:
-        argv += ['--ros-args', *[a for p in params for a in ('-p', p)]]
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-def _until_up(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> str:
-    assert proc.stdout is not None
-    lines = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if ' up' in line:
-            break
-    return ''.join(lines)
+    return start_executable(package, executable, *params)
 
 
 def _stop(proc: subprocess.Popen[str]) -> tuple[int, str]:
@@ -66,7 +48,7 @@ def test_a_second_node_of_a_role_refuses_to_run(first: str, second: str, role: s
     older = _start(first)
     newer = None
     try:
-        older_output = _until_up(older)
+        older_output = ''.join(until_up(older))
         assert older.poll() is None, older_output
         newer = _start(second)
         started = time.monotonic()

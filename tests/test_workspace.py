@@ -8,8 +8,8 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 
+from graph_harness import start_executable, until_up
 import pytest
 
 PYTHON_PACKAGES = ['sbj_model', 'sbj_ros', 'sbj_planner', 'sbj_sim', 'sbj_driver', 'sbj_bringup',
@@ -48,21 +48,6 @@ def test_model_imports_no_rclpy() -> None:
     assert result.returncode == 0, f'sbj_model pulls in ROS modules: {result.stdout}'
 
 
-def _until_up(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> list[str]:
-    """Read a node's output until its start-up line ('... up'); return the lines read."""
-    assert proc.stdout is not None
-    lines = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if ' up' in line:
-            break
-    return lines
-
-
 @pytest.mark.ros
 @pytest.mark.parametrize(('package', 'executable'), EXECUTABLES)
 def test_executable_starts_and_stops_on_sigint(package: str, executable: str) -> None:
@@ -73,7 +58,7 @@ def test_executable_starts_and_stops_on_sigint(package: str, executable: str) ->
         argv += ['--ros-args', '-p', 'emulate:=true']
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        lines = _until_up(proc)
+        lines = until_up(proc)
         assert proc.poll() is None, f'{executable} died at start:\n{"".join(lines)}'
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0, ''.join(lines) + proc.stdout.read()
@@ -102,14 +87,6 @@ def _communicate_or_dump(proc: subprocess.Popen[str], timeout_s: float) -> str:
         return f'{rest}\n(hung {timeout_s:g} s after SIGINT: the stacks above, then killed)'
 
 
-def _start(package: str, executable: str, *params: str) -> subprocess.Popen[str]:
-    argv = [str(install_prefix(package) / 'lib' / package / executable)]
-    if params:  # '__ns:=...' is a remapping, the rest are parameters
-        argv += ['--ros-args', *[a for p in params
-                                 for a in ('-r' if p.startswith('__') else '-p', p)]]
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
 @pytest.mark.ros
 @pytest.mark.parametrize(('package', 'executable', 'param', 'message'), [
     ('sbj_sim', 'sim_node', 'start_amplitude_deg:=40.0',
@@ -127,7 +104,7 @@ def _start(package: str, executable: str, *params: str) -> subprocess.Popen[str]
 ])
 def test_a_bad_start_parameter_is_refused_with_a_sentence(package: str, executable: str,
                                                           param: str, message: str) -> None:
-    proc = _start(package, executable, param)
+    proc = start_executable(package, executable, param)
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 1, output
     assert f'[ERROR] cannot start: {message}' in output
@@ -151,8 +128,8 @@ def test_every_node_stops_cleanly_on_sigint_20_times() -> None:
     """Start every executable, SIGINT each once it is up; 20 rounds: exit 0, no ERROR/FATAL."""
     failures = []
     for round_ in range(20):
-        procs = {name: _start(package, name, *params) for package, name, params in GRAPH}
-        outputs = {name: _until_up(proc) for name, proc in procs.items()}
+        procs = {name: start_executable(package, name, *params) for package, name, params in GRAPH}
+        outputs = {name: until_up(proc) for name, proc in procs.items()}
         for proc in procs.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
