@@ -14,6 +14,8 @@
   <exec_depend>sbj_model</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- test_html_report.py also opens report.html in Debian's chromium through playwright
+       (PyPI); without either that test is skipped and says what to install. -->
 
   <export>
     <build_type>ament_python</build_type>

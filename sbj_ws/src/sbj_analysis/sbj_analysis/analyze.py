@@ -55,6 +55,7 @@ class AnalysisOptions:
 
     out: Path
     animate: bool = False
+    html: bool = False
     animate_seconds: float = 6.0
     plots: bool = True
     params_file: Path | None = None
@@ -72,6 +73,7 @@ class AnalysisResult:
     markdown_path: Path
     markdown: str
     files: list[Path]
+    html_path: Path | None = None
 
 
 def _missing(contents: BagContents, recording: Recording) -> list[dict[str, str]]:
@@ -99,7 +101,7 @@ def _deg_fields(name: str, value: float, rate: bool = False) -> dict[str, float]
 
 
 def analyze_recording(contents: BagContents, options: AnalysisOptions) -> AnalysisResult:
-    """Analyse decoded bag contents; write report.json, report.md and the plots into out."""
+    """Analyse decoded bag contents; write the reports (options.html: also HTML) and plots."""
     recording = extract(contents)
     states = recording.joint_states
     if states is None or len(states) < 2:
@@ -269,7 +271,12 @@ def analyze_recording(contents: BagContents, options: AnalysisOptions) -> Analys
         'plots': plot_names,
     }
     json_path, md_path, markdown = write_report(out, report)
-    return AnalysisResult(report, json_path, md_path, markdown, files)
+    html_path = None
+    if options.html:
+        from sbj_analysis.html_report import write_html
+
+        html_path = write_html(out, report)
+    return AnalysisResult(report, json_path, md_path, markdown, files, html_path)
 
 
 def _impact_rows(deviations: list[Any], recording: Recording, comparison: Any
@@ -357,7 +364,7 @@ def build_parser(prog: str = 'ros2 run sbj_analysis analyze') -> argparse.Argume
         prog=prog, description='Analyse a recorded SBJ run: deviation statistics (paper V.A), '
         'comparison with the deviation node, amplitude steps, push recovery, ball drops, table '
         'service latency and fallbacks; plots (Figs. 4-6). Writes report.json and report.md '
-        'into --out and prints report.md.')
+        '(with --html also report.html) into --out and prints report.md.')
     parser.add_argument('bag', type=Path, help='the bag folder (or an .mcap file)')
     parser.add_argument('--out', type=Path, default=None,
                         help='output folder (default: <bag>_analysis next to the bag)')
@@ -366,6 +373,9 @@ def build_parser(prog: str = 'ros2 run sbj_analysis analyze') -> argparse.Argume
     parser.add_argument('--animate-seconds', type=float, default=6.0,
                         help='length of the animation [s] (default 6)')
     parser.add_argument('--no-plots', action='store_true', help='write the reports only')
+    parser.add_argument('--html', action='store_true',
+                        help='also write report.html: the whole report with every figure (and '
+                        'the animation) embedded, one file readable offline')
     parser.add_argument('--params', type=Path, default=None,
                         help='model parameter file of the nominal trajectory (default nominal)')
     parser.add_argument('--max-sample-gap-s', type=float, default=MAX_SAMPLE_GAP_S,
@@ -391,7 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f'--{name.replace("_", "-")} must be a positive number, got {value}')
     bag = args.bag.resolve()
     out = args.out or bag.with_name(bag.name.removesuffix('.mcap') + '_analysis')
-    options = AnalysisOptions(out=out, animate=args.animate,
+    options = AnalysisOptions(out=out, animate=args.animate, html=args.html,
                               animate_seconds=args.animate_seconds, plots=not args.no_plots,
                               params_file=args.params, max_sample_gap_s=args.max_sample_gap_s,
                               tolerance_delta_phi=math.radians(args.tolerance_deg),
@@ -405,7 +415,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'analyze: error: {err}', file=sys.stderr)
         return 1
     sys.stdout.write(result.markdown)
-    print(f'\nanalyze: wrote {result.json_path}, {result.markdown_path} and '
+    html = f', {result.html_path}' if result.html_path else ''
+    print(f'\nanalyze: wrote {result.json_path}, {result.markdown_path}{html} and '
           f'{len(result.files)} plot(s) into {out}', file=sys.stderr)
     return 0
 

@@ -31,6 +31,7 @@ from sbj_analysis.topics import (
     PADDLE_JOINT,
     PADDLE_TRAJECTORY,
     PENDULUM_JOINT,
+    TRACE,
 )
 
 ENCODER_COUNTS = 2**16
@@ -42,6 +43,7 @@ _TYPES = {
     COMMANDER_STATUS: 'sbj_interfaces/msg/CommanderStatus',
     BALL_STATE: 'sbj_interfaces/msg/BallState',
     PADDLE_TRAJECTORY: 'trajectory_msgs/msg/JointTrajectory',
+    TRACE: 'sbj_interfaces/msg/PathTrace',
 }
 
 
@@ -136,6 +138,8 @@ class JugglingTruth:
     node_errors: dict[int, tuple[float, float]]
     start: float
     end: float
+    #: impacts with /sbj/trace records (0 unless written with trace=True)
+    traced: int = 0
 
 
 def _smoothstep(s: np.ndarray) -> np.ndarray:
@@ -183,13 +187,17 @@ def write_juggling_bag(path: str | Path, *, n_impacts: int = 48, rate_hz: float 
                        step_at: int = 24, push_at: int | None = 30, drop_at: int | None = 40,
                        fallbacks_at: Sequence[int] = (10, 35),
                        node_errors: dict[int, tuple[float, float]] | None = None,
-                       topics: Collection[str] | None = None, seed: int = 7) -> JugglingTruth:
+                       topics: Collection[str] | None = None, trace: bool = False,
+                       seed: int = 7) -> JugglingTruth:
     """Write a juggling bag with every topic of the graph; return what was injected.
 
     The deviations are drawn like the paper's V.A (mean +0.05 deg, std 0.18 deg; -0.36 deg/s,
     1.01 deg/s) and kept inside (23); at `push_at` a push of (3.9 deg, -53.5 deg/s) decays
     back inside (23) in three half-swings. node_errors adds (rad, rad/s) to the deviation
-    node's published value at those impacts; `topics` restricts what is written.
+    node's published value at those impacts; `topics` restricts what is written. With
+    `trace`, every impact also gets the /sbj/trace records of the deviation node, the
+    commander, the table server (not at a fallback) and the simulator, their hops between the
+    impact and the trajectory's arrival (see `_trace_records`).
     """
     rng = np.random.default_rng(seed)
     store = typestore_with_interfaces()
@@ -272,6 +280,10 @@ def write_juggling_bag(path: str | Path, *, n_impacts: int = 48, rate_hz: float 
             target_amplitude_deg=math.degrees(target), impact_count=i + 1,
             fallbacks=fallbacks, last_fallback_reason=reasons[-1] if reasons else '',
             table_answers=i + 1 - fallbacks, online_answers=0, online_misses=0)))
+        if trace:
+            sample = start + math.ceil((impact.time - start) * rate_hz) / rate_hz
+            records += _trace_records(m, impact.time, sample, arrival, impact.time + tau,
+                                      fell_back=i in fallbacks_at)
 
     drop_time = drop_impacts = None
     ball_t = np.arange(start, end, 0.02)
@@ -302,7 +314,53 @@ def write_juggling_bag(path: str | Path, *, n_impacts: int = 48, rate_hz: float 
         records = [r for r in records if r[1] in topics]
     _write(Path(path), store, records)
     return JugglingTruth(Path(path), impacts, push_at, push_half_swings, latencies, drop_time,
-                         drop_impacts, reasons, active_step_time, errors, start, end)
+                         drop_impacts, reasons, active_step_time, errors, start, end,
+                         traced=n_impacts if trace else 0)
+
+
+def _trace_records(m: _Messages, impact: float, sample: float, arrival: float,
+                   plan_start: float, *, fell_back: bool) -> list[tuple[float, str, Any]]:
+    """Return the /sbj/trace records of one impact, as the graph's nodes write them.
+
+    `sample` is the first joint state after the impact, `arrival` the trajectory's receive
+    time in the bag; the hops between follow in path order, fixed fractions of a millisecond
+    apart (the plan is published at least 0.2 ms after the answer, received at `arrival`).
+    """
+    ms = 1e-3
+    received = sample + 0.4 * ms
+    published = received + 0.3 * ms
+    at_commander = published + 0.5 * ms
+    request = at_commander + 0.2 * ms
+    commander: list[tuple[str, float]] = [('deviation_received', at_commander),
+                                          ('request_sent', request)]
+    tables: list[tuple[str, float]] = []
+    if fell_back:
+        decided = request + 2.0 * ms
+        commander.append(('fallback', decided))
+    else:
+        tables = [('request_received', request + 0.4 * ms), ('answer_ready', request + 1.4 * ms)]
+        decided = request + 1.8 * ms
+        commander.append(('answer_received', decided))
+    plan = max(decided + 0.2 * ms, arrival - 0.3 * ms)
+    commander.append(('plan_published', plan))
+    plant = [('plan_received', max(arrival, plan + 0.1 * ms))]
+    plant.append(('plan_queued', plant[0][1] + 0.2 * ms))
+    record_type = m.t[_TYPES[TRACE]]
+
+    def record(node: str, stamp: float, start: float, hops: list[tuple[str, float]]
+               ) -> tuple[float, str, Any]:
+        return (hops[-1][1] + 0.1 * ms, TRACE, record_type(
+            header=m.header(stamp), plan_start=m.time(start), node=node,
+            hops=[h for h, _ in hops], times=[m.time(t) for _, t in hops]))
+
+    records = [record('deviation', impact, 0.0, [('sample_measured', sample),
+                                                 ('sample_received', received),
+                                                 ('deviation_published', published)]),
+               record('commander', impact, plan_start, commander),
+               record('sim', 0.0, plan_start, plant)]
+    if tables:
+        records.append(record('tables', impact, 0.0, tables))
+    return records
 
 
 # --- identification runs ----------------------------------------------------------------------

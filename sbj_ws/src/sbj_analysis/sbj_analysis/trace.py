@@ -15,6 +15,7 @@ import dataclasses
 import itertools
 from typing import Any
 
+from sbj_analysis.document import Strong, Table, Text, table_markdown
 from sbj_analysis.metrics import percentiles
 
 #: The hops in path order (the constants of sbj_interfaces/msg/PathTrace).
@@ -156,19 +157,24 @@ def hop_table(paths: Sequence[ImpactPath]) -> dict[str, Any]:
             'to_plant': percentiles(to_plant), 'to_plan': percentiles(to_plan)}
 
 
-def render_hop_table(table: dict[str, Any]) -> list[str]:
-    """Return the hop table as markdown lines (milliseconds)."""
+def hop_table_block(table: dict[str, Any]) -> Table:
+    """Return the hop table as a document table (milliseconds), one row a hop, then totals."""
     def ms(x: float | None) -> str:
         # None: the report's JSON form of NaN (no value of that hop)
         return '-' if x is None or x != x else f'{1000.0 * x:.2f}'
 
-    lines = ['| hop | what | n | p50 [ms] | p99 [ms] | max [ms] |', '|---|---|---|---|---|---|']
-    for row in table['hops']:
-        lines.append(f'| {row["from"]} -> {row["to"]} | {row["meaning"]} | {row["count"]} | '
-                     f'{ms(row["p50"])} | {ms(row["p99"])} | {ms(row["max"])} |')
+    rows: list[tuple[Text, ...]] = [
+        (f'{row["from"]} -> {row["to"]}', row['meaning'], str(row['count']), ms(row['p50']),
+         ms(row['p99']), ms(row['max'])) for row in table['hops']]
     for key, label in (('to_plan', 'impact -> plan published'),
                        ('to_plant', 'impact -> plan received by the plant')):
         s = table[key]
-        lines.append(f'| **{label}** | total | {s["count"]} | {ms(s["p50"])} | {ms(s["p99"])} '
-                     f'| {ms(s["max"])} |')
-    return lines
+        rows.append((Strong(label), 'total', str(s['count']), ms(s['p50']), ms(s['p99']),
+                     ms(s['max'])))
+    return Table(('hop', 'what', 'n', 'p50 [ms]', 'p99 [ms]', 'max [ms]'), tuple(rows),
+                 name='hops')
+
+
+def render_hop_table(table: dict[str, Any]) -> list[str]:
+    """Return the hop table as markdown lines (milliseconds)."""
+    return table_markdown(hop_table_block(table))
