@@ -3,7 +3,8 @@
 Starts sim_node and commander_node (own ROS_DOMAIN_ID, loopback discovery), waits until both
 are up, then runs each verb N times through the daemon (started and complete beforehand) and
 N times with --no-daemon, and prints the median and the slowest of each; also the first verb
-of all, which starts the daemon. Run from a shell with the workspace sourced:
+of all, which starts the daemon. `interface show` reads files only (in the daemon column).
+Run from a shell with the workspace sourced:
 
     python tools/ros2cli/benchmarks/bench_verbs.py [--runs 10] [--domain 88]
 """
@@ -25,7 +26,12 @@ VERBS = [
     ('service list', ['service', 'list']),
     ('param get', ['param', 'get', '/sbj/commander', 'amplitude_deg']),
     ('param set', ['param', 'set', '/sbj/commander', 'amplitude_deg', '20.0']),
+    ('topic info -v', ['topic', 'info', '-v', '/sbj/commander/status']),
+    ('node info', ['node', 'info', '/sbj/commander']),
+    ('interface show', ['interface', 'show', 'sbj_interfaces/msg/CommanderStatus']),
 ]
+#: Verbs that read files only: no daemon, no --no-daemon (timed on the first path alone).
+NO_GRAPH = {'interface show'}
 
 
 ROS2 = ['ros2']
@@ -78,15 +84,18 @@ def main() -> int:
         listed = result.stdout.split()
         if not {'/sbj/sim', '/sbj/commander'} <= set(listed):
             raise SystemExit(f'the first node list missed nodes: {listed}')
-        rows = []
+        rows: list[tuple[str, list[float | None]]] = []
         paths: list[tuple[list[str], list[str]]] = [(['ros2'], []), (['ros2'], ['--no-daemon'])]
         if args.old_tree:
             old = [sys.executable, '-c', f'import sys; sys.path.insert(0, {args.old_tree!r}); '
                    'from sbj_ros2cli.main import main; sys.argv[0] = "ros2"; main()']
             paths.append((old, []))
         for label, argv in VERBS:
-            row = [label]
-            for command, extra in paths:
+            row: list[float | None] = []
+            for index, (command, extra) in enumerate(paths):
+                if label in NO_GRAPH and index > 0:
+                    row += [None, None]
+                    continue
                 ROS2[:] = command
                 times = []
                 for _ in range(args.runs):
@@ -96,7 +105,7 @@ def main() -> int:
                                          f'{result.stdout}{result.stderr}')
                     times.append(seconds)
                 row += [statistics.median(times), max(times)]
-            rows.append(row)
+            rows.append((label, row))
         ROS2[:] = ['ros2']
     finally:
         for proc in procs.values():
@@ -114,8 +123,9 @@ def main() -> int:
     print('| verb | daemon median [s] | daemon max [s] | --no-daemon median [s] | '
           '--no-daemon max [s] |' + old_header)
     print('|---|---|---|---|---|' + ('---|---|' if args.old_tree else ''))
-    for label, *values in rows:
-        print(f'| `ros2 {label}` | ' + ' | '.join(f'{v:.2f}' for v in values) + ' |')
+    for label, values in rows:
+        print(f'| `ros2 {label}` | '
+              + ' | '.join('-' if v is None else f'{v:.2f}' for v in values) + ' |')
     return 0
 
 

@@ -3,11 +3,11 @@
 A fresh process discovers the participants already running only as they re-announce
 themselves (Fast DDS: every 3 s), so a verb that starts its own node either waits that long or
 prints a partial graph. The daemon is one long-lived hidden node per graph (ROS_DOMAIN_ID,
-discovery range, static peers, RMW): the list verbs ask it for the graph, the parameter verbs
-have it make the service calls (its clients are matched already). It answers graph questions
-only once it has been up for COMPLETE_AFTER_S, one announcement period and the endpoint
-exchange, so what it lists is the whole graph. It listens on a Unix socket in a folder only
-its user can open (loopback only, authenticated with a key file), is started by the first
+discovery range, static peers, RMW): the list and info verbs ask it for the graph, the
+parameter verbs have it make the service calls (its clients are matched already). It answers
+graph questions only once it has been up for COMPLETE_AFTER_S, one announcement period and the
+endpoint exchange, so what it lists is the whole graph. It listens on a Unix socket in a folder
+only its user can open (loopback only, authenticated with a key file), is started by the first
 verb that needs it, and exits after IDLE_TIMEOUT_S without a request or on `ros2 daemon stop`.
 """
 
@@ -28,9 +28,11 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Any
+from typing import Any, TypeVar
 
 from .errors import Ros2CliError
+
+_Answer = TypeVar('_Answer')
 
 #: Fast DDS re-announces a participant every 3 s (leaseDuration_announcementperiod); a new
 #: observer has heard every running participant after one period, their endpoints shortly
@@ -187,8 +189,8 @@ class GraphDaemon:
         self.last_request = time.monotonic()
         kind, *args = request
         handlers: dict[str, Callable[..., Any]] = {
-            'status': self._status, 'graph': self._graph, 'call': self._call,
-            'stop': self._stop}
+            'status': self._status, 'graph': self._graph, 'topic_info': self._topic_info,
+            'node_info': self._node_info, 'call': self._call, 'stop': self._stop}
         handler = handlers.get(kind)
         if handler is None:
             raise Ros2CliError(f'unknown daemon request {kind!r}')
@@ -199,21 +201,56 @@ class GraphDaemon:
                 'complete': self.age_s() >= COMPLETE_AFTER_S,
                 'node': self.node.get_fully_qualified_name()}
 
-    def _graph(self) -> dict[str, Any]:
+    def _settled(self, snapshot: Callable[[], _Answer],
+                 whole: Callable[[_Answer], bool] = lambda _answer: True) -> _Answer:
+        """Return snapshot() once the graph is complete and the answer holds still.
+
+        whole(answer) False (an endpoint whose node is not known yet) waits on as a change
+        does, at most QUIET_MAX_S.
+        """
         wait = COMPLETE_AFTER_S - self.age_s()
         if wait > 0:
             time.sleep(wait)
         # A node that started a moment ago is matched with its endpoints over some tens of
-        # milliseconds: the answer waits until the graph holds still for QUIET_S.
-        snapshot = self._snapshot()
+        # milliseconds: the answer waits until it holds still for QUIET_S.
+        answer = snapshot()
         deadline = time.monotonic() + QUIET_MAX_S
         while time.monotonic() < deadline:
             time.sleep(QUIET_S)
-            again = self._snapshot()
-            if again == snapshot:
+            again = snapshot()
+            if again == answer and whole(again):
                 break
-            snapshot = again
-        return snapshot
+            answer = again
+        return answer
+
+    def _graph(self) -> dict[str, Any]:
+        return self._settled(self._snapshot)
+
+    def _topic_info(self, topic: str) -> dict[str, Any] | None:
+        """Answer `ros2 topic info`: the topic's types and endpoints as plain data."""
+        from .graph import UNKNOWN_NODE_NAME, collect_topic_info
+
+        def snapshot() -> dict[str, Any] | None:
+            info = collect_topic_info(self.node, topic)
+            return None if info is None else info.to_plain()
+
+        def whole(plain: dict[str, Any] | None) -> bool:
+            # Fast DDS reports an endpoint before the node that owns it (for some ms).
+            return plain is None or all(
+                e['node_name'] != UNKNOWN_NODE_NAME
+                for e in plain['publishers'] + plain['subscriptions'])
+
+        return self._settled(snapshot, whole)
+
+    def _node_info(self, name: str) -> dict[str, Any] | None:
+        """Answer `ros2 node info`: the node's endpoint names and types as plain data."""
+        from .graph import collect_node_info
+
+        def snapshot() -> dict[str, Any] | None:
+            info = collect_node_info(self.node, name)
+            return None if info is None else info.to_plain()
+
+        return self._settled(snapshot)
 
     def _snapshot(self) -> dict[str, Any]:
         node = self.node

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 import os
 import time
 from typing import TYPE_CHECKING, Any, Protocol
@@ -25,6 +25,169 @@ POLL_S = 0.05
 STABLE_S = 0.3
 SPIN_TIME_HELP = ('Spin time in seconds to wait for discovery (only applies when not using an '
                   'already running daemon; default: until the graph is complete, 3.5 s)')
+#: rmw's RMW_DURATION_INFINITE [ns], which rclpy's Duration prints as 'Infinite'.
+INFINITE_NS = 2**63 - 1
+
+#: rmw's node name of an endpoint discovered before the node that owns it.
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
+
+NamesAndTypes = list[tuple[str, list[str]]]
+
+
+@dataclass(frozen=True)
+class EndpointInfo:
+    """One publisher or subscription of a topic as plain data (the daemon sends it as a dict).
+
+    str() is the block rclpy's TopicEndpointInfo prints, which `ros2 topic info -v` shows.
+    """
+
+    node_name: str
+    node_namespace: str
+    topic_type: str
+    topic_type_hash: str  # 'RIHS01_<64 hex digits>' or 'INVALID'
+    endpoint_type: str  # 'PUBLISHER', 'SUBSCRIPTION' or 'INVALID'
+    gid: tuple[int, ...]
+    reliability: str  # the policies by their enum names, as rclpy prints them
+    history: str
+    depth: int
+    durability: str
+    lifespan_ns: int
+    deadline_ns: int
+    liveliness: str
+    liveliness_lease_duration_ns: int
+
+    @classmethod
+    def from_rclpy(cls, info: Any) -> EndpointInfo:
+        """Take the fields of an rclpy TopicEndpointInfo."""
+        qos = info.qos_profile
+        return cls(
+            node_name=info.node_name, node_namespace=info.node_namespace,
+            topic_type=info.topic_type, topic_type_hash=str(info.topic_type_hash),
+            endpoint_type=info.endpoint_type.name, gid=tuple(info.endpoint_gid),
+            reliability=qos.reliability.name, history=qos.history.name, depth=qos.depth,
+            durability=qos.durability.name, lifespan_ns=qos.lifespan.nanoseconds,
+            deadline_ns=qos.deadline.nanoseconds, liveliness=qos.liveliness.name,
+            liveliness_lease_duration_ns=qos.liveliness_lease_duration.nanoseconds)
+
+    def __str__(self) -> str:
+        """Return the lines of rclpy's TopicEndpointInfo.__str__, joined by newlines."""
+        history = (f'{self.history} ({self.depth})' if self.history == 'KEEP_LAST'
+                   else self.history)
+        return '\n'.join([
+            f'Node name: {self.node_name}',
+            f'Node namespace: {self.node_namespace}',
+            f'Topic type: {self.topic_type}',
+            f'Topic type hash: {self.topic_type_hash}',
+            f'Endpoint type: {self.endpoint_type}',
+            f"GID: {'.'.join(format(x, '02x') for x in self.gid)}",
+            'QoS profile:',
+            f'  Reliability: {self.reliability}',
+            f'  History (Depth): {history}',
+            f'  Durability: {self.durability}',
+            f'  Lifespan: {duration_text(self.lifespan_ns)}',
+            f'  Deadline: {duration_text(self.deadline_ns)}',
+            f'  Liveliness: {self.liveliness}',
+            f'  Liveliness lease duration: {duration_text(self.liveliness_lease_duration_ns)}',
+        ])
+
+
+def duration_text(nanoseconds: int) -> str:
+    """Print a duration as rclpy's Duration does: 'Infinite' or 'N nanoseconds'."""
+    return 'Infinite' if nanoseconds == INFINITE_NS else f'{nanoseconds} nanoseconds'
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """What `ros2 topic info` prints of a topic."""
+
+    types: list[str]
+    publisher_count: int
+    subscription_count: int
+    publishers: list[EndpointInfo] = field(default_factory=list)
+    subscriptions: list[EndpointInfo] = field(default_factory=list)
+
+    def to_plain(self) -> dict[str, Any]:
+        """Return the info as dicts, lists and numbers (what crosses the daemon's socket)."""
+        return asdict(self)
+
+    @classmethod
+    def from_plain(cls, plain: dict[str, Any]) -> TopicInfo:
+        """Rebuild the info from to_plain()."""
+        def endpoints(key: str) -> list[EndpointInfo]:
+            return [EndpointInfo(**{**e, 'gid': tuple(e['gid'])}) for e in plain[key]]
+
+        return cls(list(plain['types']), plain['publisher_count'], plain['subscription_count'],
+                   endpoints('publishers'), endpoints('subscriptions'))
+
+
+@dataclass(frozen=True)
+class NodeInfo:
+    """What `ros2 node info` prints of a node: names and types of its endpoints, all of them."""
+
+    count: int  # nodes on the graph with exactly this full name (stock warns when > 1)
+    subscribers: NamesAndTypes
+    publishers: NamesAndTypes
+    service_servers: NamesAndTypes
+    service_clients: NamesAndTypes
+    action_servers: NamesAndTypes
+    action_clients: NamesAndTypes
+
+    def to_plain(self) -> dict[str, Any]:
+        """Return the info as dicts, lists and numbers (what crosses the daemon's socket)."""
+        return asdict(self)
+
+    @classmethod
+    def from_plain(cls, plain: dict[str, Any]) -> NodeInfo:
+        """Rebuild the info from to_plain()."""
+        def sections(key: str) -> NamesAndTypes:
+            return [(name, list(types)) for name, types in plain[key]]
+
+        return cls(plain['count'], *(sections(key) for key in NODE_INFO_SECTIONS))
+
+
+#: The sections of NodeInfo in the order `ros2 node info` prints them.
+NODE_INFO_SECTIONS = ('subscribers', 'publishers', 'service_servers', 'service_clients',
+                      'action_servers', 'action_clients')
+
+
+def collect_topic_info(node: Node, topic: str) -> TopicInfo | None:
+    """Ask rclpy's graph about a topic (hidden ones too, as stock); None when it is unknown."""
+    types = next((list(t) for n, t in node.get_topic_names_and_types() if n == topic), None)
+    if types is None:
+        return None
+    return TopicInfo(
+        types, node.count_publishers(topic), node.count_subscribers(topic),
+        [EndpointInfo.from_rclpy(i) for i in node.get_publishers_info_by_topic(topic)],
+        [EndpointInfo.from_rclpy(i) for i in node.get_subscriptions_info_by_topic(topic)])
+
+
+def collect_node_info(node: Node, name: str) -> NodeInfo | None:
+    """Ask rclpy's graph about the node with full name `name`; None when there is none.
+
+    The names come sorted, as rcl's graph cache keeps them.
+    """
+    from rclpy.action.graph import (
+        get_action_client_names_and_types_by_node,
+        get_action_server_names_and_types_by_node,
+    )
+    from rclpy.node import NodeNameNonExistentError
+
+    count = [full_name(n, ns) for n, ns in node.get_node_names_and_namespaces()].count(name)
+    if count == 0:
+        return None
+    namespace, _, base = name.rpartition('/')
+    namespace = namespace or '/'
+    try:
+        found = [
+            node.get_subscriber_names_and_types_by_node(base, namespace),
+            node.get_publisher_names_and_types_by_node(base, namespace),
+            node.get_service_names_and_types_by_node(base, namespace),
+            node.get_client_names_and_types_by_node(base, namespace),
+            get_action_server_names_and_types_by_node(node, base, namespace),
+            get_action_client_names_and_types_by_node(node, base, namespace)]
+    except NodeNameNonExistentError:  # it left the graph between the two questions
+        return None
+    return NodeInfo(count, *([(n, list(t)) for n, t in sorted(section)] for section in found))
 
 
 class GraphView(Protocol):
@@ -40,6 +203,12 @@ class GraphView(Protocol):
 
     def service_names_and_types(self) -> list[tuple[str, list[str]]]:
         """Return the services with their types."""
+
+    def topic_info(self, topic: str) -> TopicInfo | None:
+        """Return the types and endpoints of a topic; None when the graph has no such topic."""
+
+    def node_info(self, name: str) -> NodeInfo | None:
+        """Return the endpoints of the node with this full name; None when there is none."""
 
     def settle_graph(self, spin_time_s: float | None) -> None:
         """Wait until the graph is complete (None) or as --spin-time says."""
@@ -87,6 +256,14 @@ class DirectNode:
     def service_names_and_types(self) -> list[tuple[str, list[str]]]:
         """Return the services of the graph with their types."""
         return self.node.get_service_names_and_types()
+
+    def topic_info(self, topic: str) -> TopicInfo | None:
+        """Return the types and endpoints of a topic; None when it is unknown."""
+        return collect_topic_info(self.node, topic)
+
+    def node_info(self, name: str) -> NodeInfo | None:
+        """Return the endpoints of the node with this full name; None when there is none."""
+        return collect_node_info(self.node, name)
 
     def wait_for_node(self, name: str, timeout_s: float, include_hidden: bool = True) -> bool:
         """Poll the graph for the node, allowing for slow discovery."""
@@ -214,9 +391,18 @@ class DaemonView:
         self._client = client
         self._graph: dict[str, Any] | None = None
 
+    def _request(self, kind: str, *args: Any) -> Any:
+        try:
+            return self._client.request(kind, *args)
+        except Ros2CliError as err:
+            if str(err).startswith('unknown daemon request'):
+                raise Ros2CliError(f'{err}: the running ros2 daemon is older than this ros2 '
+                                   'command; run `ros2 daemon stop` and try again') from err
+            raise
+
     def _snapshot(self, fresh: bool = False) -> dict[str, Any]:
         if self._graph is None or fresh:
-            self._graph = self._client.request('graph')
+            self._graph = self._request('graph')
         return self._graph
 
     #: No node of this command's own on the graph (the daemon's is listed, hidden, as stock).
@@ -234,9 +420,22 @@ class DaemonView:
         """Return the services of the graph with their types."""
         return [(n, list(t)) for n, t in self._snapshot()['services']]
 
+    def topic_info(self, topic: str) -> TopicInfo | None:
+        """Ask the daemon about a topic; None when it is unknown."""
+        plain = self._request('topic_info', topic)
+        return None if plain is None else TopicInfo.from_plain(plain)
+
+    def node_info(self, name: str) -> NodeInfo | None:
+        """Ask the daemon about a node; None when there is none of that name."""
+        plain = self._request('node_info', name)
+        return None if plain is None else NodeInfo.from_plain(plain)
+
     def settle_graph(self, spin_time_s: float | None) -> None:
-        """Nothing to wait for: the daemon answers only once its graph is complete."""
-        self._snapshot(fresh=True)
+        """Nothing to wait for: the daemon answers only once its graph is complete.
+
+        The next question fetches a fresh graph (the info verbs ask for no graph at all).
+        """
+        self._graph = None
 
     def wait_for_node(self, name: str, timeout_s: float, include_hidden: bool = True) -> bool:
         """Ask the daemon until it knows the node, for timeout_s and one announcement period.
@@ -293,7 +492,7 @@ def graph_view(no_daemon: bool = False) -> Iterator[GraphView]:
 def _node_names(names_and_namespaces: Iterable[tuple[str, str]],
                 include_hidden: bool) -> list[str]:
     names = {full_name(name, namespace) for name, namespace in names_and_namespaces}
-    return sorted(n for n in names if include_hidden or not is_hidden(n))
+    return sorted(n for n in names if include_hidden or not is_hidden_node(n))
 
 
 def full_name(name: str, namespace: str) -> str:
@@ -307,8 +506,16 @@ def absolute_name(name: str) -> str:
 
 
 def is_hidden(name: str) -> bool:
-    """Tell whether any token of a graph name starts with an underscore."""
+    """Tell whether any token of a topic or service name starts with an underscore."""
     return any(token.startswith('_') for token in name.split('/'))
+
+
+def is_hidden_node(name: str) -> bool:
+    """Tell whether a node is hidden: its own name (not its namespace) starts with '_'.
+
+    Stock's rule for nodes; topics and services are hidden by any token (is_hidden).
+    """
+    return name.rpartition('/')[2].startswith('_')
 
 
 def adapted_qos(offered: Iterable[QoSProfile], depth: int,

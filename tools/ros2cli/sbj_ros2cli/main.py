@@ -11,7 +11,7 @@ from .errors import Ros2CliError
 
 #: The commands, one module each, imported only when used: `ros2 node list` through the
 #: daemon then loads no rclpy, rosbags or numpy (0.58 s of imports for all of them).
-COMMANDS = ('bag', 'daemon', 'node', 'param', 'run', 'service', 'topic')
+COMMANDS = ('bag', 'daemon', 'interface', 'node', 'param', 'run', 'service', 'topic')
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""ros2 topic list|echo|hz|pub."""
+"""ros2 topic list|info|echo|hz|pub."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from .graph import (
     DISCOVERY_GRACE_S,
     SPIN_TIME_HELP,
     DirectNode,
+    TopicInfo,
     absolute_name,
     adapted_qos,
     direct_node,
@@ -67,6 +68,17 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     sub.add_argument('--no-daemon', action='store_true',
                      help='Do not spawn nor use an already running daemon')
     sub.set_defaults(main=list_main)
+
+    sub = verbs.add_parser('info', help='Print information about a topic')
+    sub.add_argument('topic_name', help="Name of the ROS topic to get info (e.g. '/chatter')")
+    sub.add_argument('--verbose', '-v', action='store_true',
+                     help='Prints detailed information like the node name, node namespace, '
+                          'topic type, topic type hash, GUID, and QoS Profile of the publishers '
+                          'and subscribers to this topic')
+    sub.add_argument('--spin-time', type=_positive_float, default=None, help=SPIN_TIME_HELP)
+    sub.add_argument('--no-daemon', action='store_true',
+                     help='Do not spawn nor use an already running daemon')
+    sub.set_defaults(main=info_main)
 
     sub = verbs.add_parser('echo', help='Output messages from a topic')
     sub.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/chatter')")
@@ -153,6 +165,35 @@ def list_main(args: argparse.Namespace) -> int | str:
     else:
         for line in lines:
             print(line)
+    return 0
+
+
+def info_text(info: TopicInfo, verbose: bool) -> str:
+    """Format `ros2 topic info` as stock does, with -v a block per endpoint.
+
+    Several types print as a Python list, as stock's `'Type: %s' % types` does. With -v every
+    line and block ends with a blank line.
+    """
+    end = '\n\n' if verbose else '\n'
+    types: object = info.types[0] if len(info.types) == 1 else info.types
+    parts = [f'Type: {types}', f'Publisher count: {info.publisher_count}']
+    if verbose:
+        parts += [str(endpoint) for endpoint in info.publishers]
+    parts.append(f'Subscription count: {info.subscription_count}')
+    if verbose:
+        parts += [str(endpoint) for endpoint in info.subscriptions]
+    return ''.join(part + end for part in parts)
+
+
+def info_main(args: argparse.Namespace) -> int | str:
+    """Print a topic's type and endpoint counts; with -v each endpoint and its QoS."""
+    # The name as given, as stock: `ros2 topic info chatter` is an unknown topic.
+    with graph_view(args.no_daemon) as graph:
+        graph.settle_graph(args.spin_time)
+        info = graph.topic_info(args.topic_name)
+    if info is None:
+        return f"Unknown topic '{args.topic_name}'"
+    print(info_text(info, args.verbose), end='')
     return 0
 
 
