@@ -7,8 +7,11 @@ against its drive emulator) with `ros2 run`, ball on, juggles for --duration-s, 
 - impacts, fallbacks (with their reasons) and ball drops;
 - CPU of each node process (psutil, user+system over the run) and resident memory.
 Options: --record runs `ros2 bag record -a` beside the graph (its CPU is shown, not counted in
-the graph's); --hogs N starts N busy loops at normal priority (a loaded machine); --priority P
-starts the planner nodes and the plant with SCHED_FIFO priority P (0: the normal scheduler).
+the graph's); --foxglove runs the Foxglove bridge with a WebSocket client subscribed to every
+channel it advertises, as the Foxglove app with the shipped layout would be (the bridge's CPU
+and the messages it forwarded are shown, not counted in the graph's); --hogs N starts N busy
+loops at normal priority (a loaded machine); --priority P starts the planner nodes and the plant
+with SCHED_FIFO priority P (0: the normal scheduler).
 Run: source sbj_ws/setup.bash && python benchmarks/bench_graph.py --duration-s 60
 """
 
@@ -47,6 +50,60 @@ def node_process(popen: subprocess.Popen[bytes]) -> psutil.Process:
     return children[-1] if children else parent
 
 
+class FoxgloveApp:
+    """A WebSocket client of the bridge that subscribes to every channel and counts frames."""
+
+    def __init__(self, port: int) -> None:
+        from websockets.sync.client import connect
+
+        self.ws = connect(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1'],
+                          max_size=None, open_timeout=20)
+        self.frames = 0
+        self.subscribed: set[int] = set()
+        self.running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import json
+
+        while self.running:
+            try:
+                message = self.ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            except Exception:  # the connection closed at the end of the run
+                return
+            if isinstance(message, bytes):
+                self.frames += 1
+                continue
+            parsed = json.loads(message)
+            if parsed['op'] == 'advertise':
+                new = [c['id'] for c in parsed['channels'] if c['id'] not in self.subscribed]
+                self.subscribed.update(new)
+                self.ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                    {'id': c, 'channelId': c} for c in new]}))
+
+    def close(self) -> None:
+        """Disconnect."""
+        self.running = False
+        self.ws.close()
+        self.thread.join(timeout=2)
+
+
+def bridge_port(graph: Graph, timeout_s: float = 60.0) -> int:
+    """Return the port the bridge announced in its log."""
+    import re
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        found = re.search(r'ws://127\.0\.0\.1:(\d+)', graph.log('bridge'))
+        if found:
+            return int(found.group(1))
+        time.sleep(0.1)
+    raise RuntimeError(f'the bridge did not come up:\n{graph.log("bridge")}')
+
+
 def main() -> int:
     """Run the benchmark and print its figures."""
     parser = argparse.ArgumentParser(description=__doc__,
@@ -57,6 +114,8 @@ def main() -> int:
     parser.add_argument('--hogs', type=int, default=0, help='busy loops at normal priority')
     parser.add_argument('--priority', type=int, default=0,
                         help='SCHED_FIFO priority of the path nodes (0: normal scheduler)')
+    parser.add_argument('--foxglove', action='store_true',
+                        help='run the Foxglove bridge with a client subscribed to everything')
     parser.add_argument('--keep', action='store_true', help='keep the logs and the bag')
     args = parser.parse_args()
     from sbj_analysis.trace import hop_table, join, records_of, render_hop_table
@@ -91,8 +150,15 @@ def main() -> int:
         graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'encoder_noise_deg:=0.01', *priority)
     else:
         graph.start('driver', 'sbj_driver', 'driver_node', '-p', 'emulate:=true', *priority)
+    app: FoxgloveApp | None = None
+    if args.foxglove:
+        graph.start('bridge', 'sbj_bringup', 'foxglove_bridge', '-p', 'port:=0')
     try:
         observer.wait_for(lambda: bool(observer.balls), 120.0, 'the ball', graph)
+        if args.foxglove:
+            app = FoxgloveApp(bridge_port(graph))
+            observer.wait_for(lambda: len(app.subscribed) >= 8, 30.0,  # type: ignore
+                              'the app to subscribe to the graph\'s channels', graph)
         for _ in range(args.hogs):
             process = multiprocessing.Process(target=hog, daemon=True)
             process.start()
@@ -102,6 +168,7 @@ def main() -> int:
             procs['recorder'] = node_process(recorder)
         before = {n: p.cpu_times() for n, p in procs.items()}
         first = observer.status()
+        frames_before = app.frames if app is not None else 0
         with lock:
             traces.clear()
         started = time.monotonic()
@@ -111,11 +178,14 @@ def main() -> int:
         after = {n: p.cpu_times() for n, p in procs.items()}
         rss = {n: p.memory_info().rss / 2**20 for n, p in procs.items()}
         status = observer.status()
+        frames = (app.frames - frames_before) if app is not None else 0
         with observer.lock:
             phases = [b.phase for at, b in observer.balls if at >= started]
         with lock:
             records = records_of(traces)
     finally:
+        if app is not None:
+            app.close()
         for process in hogs:
             process.kill()
         observer.close()
@@ -140,12 +210,15 @@ def main() -> int:
     for name in procs:
         cpu = (after[name].user + after[name].system - before[name].user
                - before[name].system) / wall * 100.0
-        if name != 'recorder':
+        if name not in ('recorder', 'bridge'):
             total_cpu += cpu
             total_rss += rss[name]
         print(f'{name:10s} CPU {cpu:5.1f} % of one core, RSS {rss[name]:6.1f} MiB')
     print(f'{"graph":10s} CPU {total_cpu:5.1f} % of one core, RSS {total_rss:6.1f} MiB '
-          '(recorder not counted)')
+          '(recorder and bridge not counted)')
+    if app is not None:
+        print(f'bridge: {frames / wall:.0f} messages/s forwarded to the app on '
+              f'{len(app.subscribed)} channels')
     if args.keep:
         print(f'logs{" and bag" if args.record else ""} in {folder}')
     else:

@@ -19,12 +19,15 @@ def test_a_push_that_cannot_happen_fails_the_demo_with_the_step_named(tmp_path: 
     result = subprocess.run(
         ['ros2', 'run', 'sbj_bringup', 'demo', '--out', str(out), '--juggle-s', '2',
          '--peak-amplitude-deg', '21', '--hold-s', '1', '--recovery-s', '1',
-         '--push-request-lead-s', '-0.6'],
+         '--push-request-lead-s', '-0.6', '--foxglove-port', '0'],
         capture_output=True, text=True, timeout=600, check=False)
     assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
     assert 'demo: FAILED: step "push (V.C)" did not happen: 3 attempts: refused:' in \
         result.stderr, result.stderr[-3000:]
     assert 'NOT DONE push (V.C)' in result.stdout
+    # The live view ran beside the graph (on a free port here) and said where to connect.
+    assert re.search(r'live view: in the Foxglove app, .* ws://127\.0\.0\.1:\d+;', result.stdout)
+    assert (out / 'report.html').stat().st_size > 10_000
     # The report printed has the critical path, hop by hop, from the demo's own bag.
     traced = re.search(r'\| \*\*impact -> plan received by the plant\*\* \| total \| (\d+) \|',
                        result.stdout)

@@ -13,6 +13,12 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>sbj_planner</exec_depend>
   <exec_depend>sbj_driver</exec_depend>
+  <exec_depend>sbj_ros</exec_depend>
+  <exec_depend>sbj_interfaces</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- foxglove-sdk, rosbags and websockets come from PyPI (requirements/python.in): no rosdep keys. -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -2,8 +2,9 @@
 
 Starts the graph with the simulator (ball on) and the recorder, juggles at 20 deg, steps the
 amplitude up and back with `ros2 param set`, takes the ball away and pushes the pendulum
-(the paper's V.C), stops every process in order, then analyses the bag. Everything lands in
-one timestamped folder: the bag, the node logs, report.md, report.json and the plots.
+(the paper's V.C), stops every process in order, then analyses the bag. The Foxglove bridge
+runs beside the graph (the demo prints where to connect the app). Everything lands in one
+timestamped folder: the bag, the node logs, report.md, report.json, report.html and the plots.
 """
 
 from __future__ import annotations
@@ -12,9 +13,11 @@ import argparse
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
+import functools
 import math
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -36,6 +39,8 @@ PUSH_REQUEST_LEAD_S = 0.3
 DEFAULT_PRIORITY = 5
 #: Pushes tried (each at a later impact) before the step counts as not done.
 PUSH_ATTEMPTS = 3
+#: The Foxglove bridge's port in the demo (the bridge's own default).
+DEFAULT_FOXGLOVE_PORT = 8765
 
 
 class StepError(RuntimeError):
@@ -53,6 +58,8 @@ class Scenario:
     push_request_lead_s: float = PUSH_REQUEST_LEAD_S
     #: SCHED_FIFO priority of the nodes on the critical path (0: the normal scheduler).
     priority: int = DEFAULT_PRIORITY
+    #: Port of the Foxglove bridge (0: any free one; None: no bridge).
+    foxglove_port: int | None = DEFAULT_FOXGLOVE_PORT
 
     @property
     def amplitudes_deg(self) -> list[float]:
@@ -133,11 +140,11 @@ class GraphProbe:
 
     def close(self) -> None:
         """Shut the probe down."""
-        import rclpy
+        from rclpy.utilities import try_shutdown
 
         self.executor.shutdown()
         self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        try_shutdown(context=self.context)
         self.thread.join(timeout=2)
 
 
@@ -196,6 +203,10 @@ class Demo:
         with self.probe.lock:
             return self.probe.status
 
+    def active_amplitude_is(self, amplitude_deg: float) -> bool:
+        """Say whether the commander juggles at this amplitude now."""
+        return bool(abs(self.status().active_amplitude_deg - amplitude_deg) < 1e-6)
+
     def build_tables(self) -> None:
         """Build the tables the scenario needs, if missing, with progress."""
         amplitudes = [f'{a:g}' for a in self.scenario.amplitudes_deg]
@@ -229,6 +240,27 @@ class Demo:
                   lambda: expected <= self.probe.node_names())  # type: ignore[union-attr]
         self.say('graph up: ' + ', '.join(sorted(expected)) + ', recording to '
                  f'{self.out / "bag"}')
+        if self.scenario.foxglove_port is not None:
+            self.start_foxglove_bridge(self.scenario.foxglove_port)
+
+    def start_foxglove_bridge(self, port: int) -> None:
+        """Start the Foxglove bridge and say where to connect the app."""
+        child = self.supervisor.start('foxglove_bridge', [
+            *ros2_argv('run', 'sbj_bringup', 'foxglove_bridge'), '--ros-args',
+            '-p', f'port:={port}'])
+        found: list[str] = []
+
+        def announced() -> bool:
+            found[:] = re.findall(r'ws://[0-9.]+:\d+', child.log_tail(5))
+            return bool(found)
+        try:
+            self.wait('the Foxglove bridge', 30.0, announced)
+        except RuntimeError as err:
+            raise RuntimeError(f'{err}\n(another bridge or demo on port {port}? choose '
+                               'another with --foxglove-port N, or --no-foxglove)') from err
+        self.say(f'live view: in the Foxglove app, Open connection -> Foxglove WebSocket -> '
+                 f'{found[0]}; layout: sbj_ws/src/sbj_bringup/config/foxglove_layout.json '
+                 '(--no-foxglove: without the bridge)')
 
     def juggle(self) -> None:
         """Juggle at 20 deg, then step to the peak amplitude and back, as a user would."""
@@ -244,7 +276,7 @@ class Demo:
             if answer != 'Set parameter successful':
                 self.step(f'step to {target:g} deg', False, answer)
             self.wait(f'the active amplitude to reach {target:g} deg', 400.0,
-                      lambda t=target: abs(self.status().active_amplitude_deg - t) < 1e-6)
+                      functools.partial(self.active_amplitude_is, target))
             self.say(f'at {target:g} deg after {self.status().impact_count} impacts, '
                      f'{self.status().fallbacks} fallbacks')
             self.step(f'step to {target:g} deg', True,
@@ -336,7 +368,8 @@ class Demo:
         """Analyse the bag and print the report."""
         self.say('analysing the bag')
         return subprocess.call(ros2_argv('run', 'sbj_analysis', 'analyze',
-                                         str(self.out / 'bag'), '--out', str(self.out)))
+                                         str(self.out / 'bag'), '--out', str(self.out),
+                                         '--html'))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -361,7 +394,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--priority', type=int, default=DEFAULT_PRIORITY,
                         help='SCHED_FIFO priority of the nodes (1-90; 0: the normal '
                         'scheduler); without the permission the nodes warn and run normally')
+    parser.add_argument('--foxglove-port', type=int, default=DEFAULT_FOXGLOVE_PORT,
+                        help='port of the Foxglove bridge on 127.0.0.1 (0: any free port; '
+                        'the demo prints the address)')
+    parser.add_argument('--no-foxglove', action='store_true',
+                        help='run without the Foxglove bridge')
     args = parser.parse_args(argv)
+    if not 0 <= args.foxglove_port <= 65535:
+        parser.error(f'--foxglove-port must be 0 (any free port) to 65535, got '
+                     f'{args.foxglove_port}')
     if not 0 <= args.priority <= 90:
         parser.error(f'--priority must be 0 (normal scheduler) to 90, got {args.priority}')
     peak = args.peak_amplitude_deg or (30.0 if args.full else 25.0)
@@ -379,7 +420,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     scenario = Scenario(juggle_s=args.juggle_s, peak_amplitude_deg=peak, hold_s=args.hold_s,
                         recovery_s=args.recovery_s,
-                        push_request_lead_s=args.push_request_lead_s, priority=args.priority)
+                        push_request_lead_s=args.push_request_lead_s, priority=args.priority,
+                        foxglove_port=None if args.no_foxglove else args.foxglove_port)
     demo = Demo(out.resolve(), scenario)
 
     def on_signal(signum: int, _frame: object) -> None:
