@@ -87,6 +87,10 @@ def add_arguments(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                           'automatically - use this argument to override.')
     sub.set_defaults(main=reindex_main)
 
+    from .play import add_play_arguments  # ros2 bag play lives in its own module
+
+    add_play_arguments(verbs)
+
 
 def _qos_time(duration: Duration) -> QosTime:
     return QosTime(duration.nanoseconds // 1_000_000_000, duration.nanoseconds % 1_000_000_000)
@@ -113,12 +117,15 @@ class _Drain:
 
     def __call__(self, data: bytes, info: dict[str, Any]) -> None:
         write, cid = self.writer.write, self.connection_id
-        write(cid, info['received_timestamp'] or time.time_ns(), data)
+        write(cid, info['received_timestamp'] or time.time_ns(), data,
+              info['source_timestamp'] or None)
         assert self.subscription is not None
         handle = self.subscription.handle
         with handle:
             while (taken := handle.take_message(self.msg_type, True)) is not None:
-                write(cid, taken[1]['received_timestamp'] or time.time_ns(), taken[0])
+                data, info = taken
+                write(cid, info['received_timestamp'] or time.time_ns(), data,
+                      info['source_timestamp'] or None)
 
 
 class Recorder:

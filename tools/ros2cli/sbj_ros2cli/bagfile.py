@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from io import BytesIO
 import os
 from pathlib import Path
 import re
@@ -32,7 +33,13 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
-from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_mcap import (
+    McapWriter,
+    write_record,
+    write_uint16,
+    write_uint32,
+    write_uint64,
+)
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 import yaml
@@ -49,6 +56,9 @@ NO_TIME = 2**63 - 1
 
 #: Where a Chunk record's uncompressed_crc lies, from the record's first byte.
 _CHUNK_CRC_OFFSET = 1 + 8 + 3 * 8
+#: MCAP's Message record, and the chunk size at which rosbags closes a chunk.
+_MESSAGE_OPCODE = 0x05
+_CHUNK_BYTES = 2**20
 
 
 class McapStorage(McapWriter):
@@ -61,6 +71,30 @@ class McapStorage(McapWriter):
         target = folder / file_name
         self.path.rename(target)
         self.path = target
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview,
+              send_timestamp: int | None = None) -> None:
+        """Append a message record with its log time (received) and publish time (sent).
+
+        rosbags writes the log time twice; rosbag2 writes the publisher's send time as the
+        record's publish_time, which tells what the publisher did from what the receiving
+        process's scheduling added (a player's timing is judged by it).
+        """
+        self.message_start_time = min(timestamp, self.message_start_time)
+        self.message_end_time = max(timestamp, self.message_end_time)
+        self.channel_stats[connection.id] += 1
+        self.chunk.message_start_time = min(timestamp, self.chunk.message_start_time)
+        self.chunk.message_end_time = max(timestamp, self.chunk.message_end_time)
+        self.chunk.msgs[connection.id].append((timestamp, self.chunk.bio.tell()))
+        record = BytesIO()
+        write_uint16(record, connection.id)
+        write_uint32(record, 0)
+        write_uint64(record, timestamp)
+        write_uint64(record, timestamp if send_timestamp is None else send_timestamp)
+        record.write(data)
+        write_record(self.chunk.bio, _MESSAGE_OPCODE, record)
+        if self.chunk.bio.tell() > _CHUNK_BYTES:
+            self.close_chunk()
 
     def close_chunk(self) -> None:
         """Close the pending chunk as rosbags does, then write its CRC-32 in the record.
@@ -99,6 +133,11 @@ class Sqlite3Storage(Sqlite3Writer):
         self.conn = sqlite3.connect(f'file:{self.path}', uri=True)
         self.conn.executescript(self.SQLITE_SCHEMA)
         self.cursor = self.conn.cursor()
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview,
+              send_timestamp: int | None = None) -> None:
+        """Append a message (rosbag2's sqlite3 schema keeps the receive time only)."""
+        super().write(connection, timestamp, data)
 
     def flush(self) -> None:
         """Commit what was written (rosbags commits only at close)."""
@@ -252,8 +291,9 @@ class BagWriter:
         self._add_to_storage(connection)
         return connection.id
 
-    def write(self, connection_id: int, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """Append one serialized message received at timestamp_ns."""
+    def write(self, connection_id: int, timestamp_ns: int, data: bytes | memoryview,
+              send_timestamp_ns: int | None = None) -> None:
+        """Append one serialized message received at timestamp_ns (sent at send_timestamp_ns)."""
         storage, stats = self._storage, self._file
         assert storage is not None
         if stats.count and (
@@ -262,7 +302,7 @@ class BagWriter:
             self._split()
             storage, stats = self._storage, self._file
             assert storage is not None
-        storage.write(self._connections[connection_id - 1], timestamp_ns, data)
+        storage.write(self._connections[connection_id - 1], timestamp_ns, data, send_timestamp_ns)
         stats.add(timestamp_ns)
         self.counts[connection_id - 1] += 1
 
