@@ -7,7 +7,6 @@ import os
 from pathlib import Path
 import signal
 import subprocess
-import sys
 
 from graph_harness import start_executable, until_up
 import pytest
@@ -35,17 +34,8 @@ def test_package_imports(package: str) -> None:
     assert module.__doc__
 
 
-def test_model_imports_no_rclpy() -> None:
-    code = (
-        'import sys, sbj_model, pkgutil, importlib\n'
-        'for m in pkgutil.walk_packages(sbj_model.__path__, "sbj_model."):\n'
-        '    importlib.import_module(m.name)\n'
-        'bad = sorted(n for n in sys.modules if n.split(".")[0] in ("rclpy", "sbj_interfaces"))\n'
-        'print(bad); sys.exit(1 if bad else 0)\n'
-    )
-    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                            timeout=120)
-    assert result.returncode == 0, f'sbj_model pulls in ROS modules: {result.stdout}'
+# "No rclpy in sbj_model", with the rest of docs/architecture.md's import table, is checked by
+# tests/test_import_rules.py (each import, and what a pure package pulls in at run time).
 
 
 @pytest.mark.ros

@@ -193,7 +193,9 @@ def collect_node_info(node: Node, name: str) -> NodeInfo | None:
 class GraphView(Protocol):
     """What the verbs ask of the graph: DirectNode (their own node) or DaemonView."""
 
-    own_name: str
+    @property
+    def own_name(self) -> str:
+        """Return the full name of the command's own node ('' if it has none on the graph)."""
 
     def node_names(self, include_hidden: bool = False) -> list[str]:
         """Return the full names of the nodes, sorted."""

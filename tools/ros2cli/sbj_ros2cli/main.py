@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 import importlib
 import signal
 import sys
@@ -32,7 +33,8 @@ def run_command(argv: list[str] | None = None) -> int | str:
     words = sys.argv[1:] if argv is None else argv
     parser = build_parser(words[0] if words and words[0] in COMMANDS else None)
     args = parser.parse_args(argv)
-    command = getattr(args, 'main', None)
+    # Each verb's parser sets `main` (set_defaults): argparse types it as Any.
+    command: Callable[[argparse.Namespace], int | str] | None = getattr(args, 'main', None)
     if command is None:
         (args.parser if hasattr(args, 'parser') else parser).print_help()
         return 0

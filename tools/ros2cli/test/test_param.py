@@ -21,7 +21,8 @@ import yaml
 
 T = ParameterType
 
-# The notes' table plus ros2cli's own cases (ros2param/test/test_api.py).
+# How stock ros2cli types a value given on the command line (as YAML), with the cases of its
+# own tests (ros2param/test/test_api.py).
 TYPING = [
     ('1', T.PARAMETER_INTEGER, 1),
     ('-3', T.PARAMETER_INTEGER, -3),

@@ -1,7 +1,10 @@
 # Nominal model parameters of the Swinging Blind Juggler (the robot's CAD values).
 # Flat mapping name: value, SI units. Every key is required; unknown keys are rejected.
-# Values: the workspace's model reference (shared notes, 'Nominal parameters'); d2 is tuned
-# so that the half-period at 20 deg is 0.9375 s, c_d for about 1.6 % amplitude loss a period.
+# Values: the paper's identified parameters are not published, so these were chosen to agree
+# with what it does report (theta = 0.36 phi; 64 impacts in 60 s at 20 deg; the paddle
+# perpendicular to the ball's velocity at impact), with masses plausible for an aluminium
+# pendulum carrying a linear motor; d2 is tuned so that the half-period at 20 deg is 0.9375 s,
+# c_d for about 1.6 % amplitude loss a period.
 # Identification writes files of this same format (sbj_model.save_params).
 
 g: 9.8                          # m/s^2, gravitational acceleration

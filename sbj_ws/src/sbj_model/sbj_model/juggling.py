@@ -28,7 +28,8 @@ from sbj_model.model import (
 )
 from sbj_model.params import ModelParams
 
-#: Largest |tilt needed - c Phi| accepted; about 2 deg lets the ball miss the paddle (notes).
+#: Largest |tilt needed - c Phi| accepted; about 2 deg lets the ball miss the paddle (the
+#: feasibility study of the nominal parameters).
 MAX_TILT_ERROR_RAD = math.radians(1.0)
 
 

@@ -45,7 +45,7 @@ def closed_form_phi_ddot(p: sm.ModelParams, phi: np.ndarray, phi_dot: np.ndarray
 
 
 def cartesian_lagrange(p: sm.ModelParams) -> ca.Function:
-    """Derive f_phi again, literally from the Cartesian vectors of the notes (slow but plain)."""
+    """Derive f_phi again, literally from the geometry's Cartesian vectors (slow but plain)."""
     s = ca.SX.sym('s', 4)
     u = ca.SX.sym('u')
     phi_ddot = ca.SX.sym('phi_ddot')
@@ -208,7 +208,7 @@ def test_integrator_step_is_cached_per_configuration() -> None:
     assert sm.dynamics(NOMINAL) is sm.dynamics(dataclasses.replace(NOMINAL))
 
 
-def test_paddle_kinematics_follow_the_notes_geometry() -> None:
+def test_paddle_kinematics_follow_the_reference_geometry() -> None:
     p = NOMINAL
     s = np.array([0.3, 0.5, 0.1, 0.2])
     centre, velocity, normal, theta, theta_dot = sm.paddle_kinematics(p)(s)

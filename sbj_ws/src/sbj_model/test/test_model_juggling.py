@@ -1,4 +1,4 @@
-"""Juggling constants and the striking motion: the notes' figures, boundary states, errors."""
+"""Juggling constants and the striking motion: the feasibility study's figures, errors."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ from scipy.integrate import quad
 
 NOMINAL = sm.load_params()
 
-# The notes' table: amplitude, T, H, Delta x, ball velocity, paddle velocity, tilt needed.
+# The feasibility study's figures (nominal parameters): amplitude, T, H, Delta x, ball
+# velocity, paddle velocity, tilt needed.
 FIGURES = [
     (20.0, 1.8750, 1.0767, 0.5605, (0.598, -4.594), 0.8175, 7.415),
     (30.0, 1.8929, 1.0973, 0.8176, (0.864, -4.638), 0.8325, 10.551),
@@ -22,7 +23,7 @@ FIGURES = [
 
 @pytest.mark.parametrize(('amplitude_deg', 'period', 'apex', 'delta_x', 'ball', 'paddle',
                           'tilt_deg'), FIGURES)
-def test_notes_figures_are_reproduced(amplitude_deg: float, period: float, apex: float,
+def test_feasibility_study_figures_are_reproduced(amplitude_deg: float, period: float, apex: float,
                                       delta_x: float, ball: tuple[float, float], paddle: float,
                                       tilt_deg: float) -> None:
     c = sm.juggling_constants(NOMINAL, math.radians(amplitude_deg))
@@ -78,7 +79,7 @@ def test_period_uses_the_impact_paddle_position_and_ignores_damping() -> None:
     assert period == sm.natural_period(NOMINAL, amplitude, NOMINAL.z_p_impact)
     assert period == pytest.approx(
         sm.natural_period(dataclasses.replace(NOMINAL, c_d=0.5), amplitude), abs=1e-12)
-    # The stroke shifts T by about 1.3 % (notes): the definition matters.
+    # The stroke shifts T by about 1.3 % (feasibility study): the definition matters.
     spread = (sm.natural_period(NOMINAL, amplitude, NOMINAL.z_p_min)
               - sm.natural_period(NOMINAL, amplitude, NOMINAL.z_p_max))
     assert 0.01 < abs(spread) / period < 0.016

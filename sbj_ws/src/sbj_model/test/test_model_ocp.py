@@ -60,8 +60,8 @@ def test_ipopt_and_fatrop_agree_on_the_nominal_cost(amplitude_deg: float) -> Non
     assert costs['ipopt'] == pytest.approx(costs['fatrop'], rel=1e-6)
 
 
-def test_nominal_at_20_deg_matches_the_notes() -> None:
-    # The notes' figures are for the paper's bounds exactly: no planning reserve.
+def test_nominal_at_20_deg_matches_the_feasibility_study() -> None:
+    # The feasibility study's figures are for the paper's bounds exactly: no planning reserve.
     nominal = sm.nominal_trajectory(NOMINAL, math.radians(20.0), acceleration_reserve=0.0,
                                     stroke_reserve=0.0)
     assert nominal.cost == pytest.approx(63.7, abs=0.1)

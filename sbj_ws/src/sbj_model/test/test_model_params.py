@@ -11,7 +11,7 @@ import sbj_model as sm
 from sbj_model import params as params_module
 import yaml
 
-NOTES_TABLE = {
+NOMINAL_TABLE = {
     'g': 9.8, 'c': 0.36, 'l1': 0.90, 'm1': 2.0, 'lc1': 0.5625, 'I1': 0.1771875, 'm2': 2.0,
     'd2': -0.13978926874570347, 'I2': 0.026666666666666672, 'm3': 1.0, 'z0': 0.12,
     'I3': 0.010, 'c_d': 0.05539398666282431, 'e_z': 0.70, 'z_p_impact': 0.10, 'tau': 0.05,
@@ -26,9 +26,9 @@ def write(tmp_path: Path, values: dict[str, object], name: str = 'params.yaml') 
     return path
 
 
-def test_nominal_file_holds_the_notes_table() -> None:
+def test_nominal_file_holds_the_nominal_table() -> None:
     params = sm.load_params()
-    assert params.as_dict() == NOTES_TABLE
+    assert params.as_dict() == NOMINAL_TABLE
     assert list(params.as_dict()) == list(sm.FIELD_NAMES)
     assert all(isinstance(v, float) for v in params.as_dict().values())
 
@@ -48,7 +48,7 @@ def test_nominal_file_is_found_from_the_source_tree_without_ament_index(
 
 
 def modified(**changes: object) -> dict[str, object]:
-    values: dict[str, object] = dict(NOTES_TABLE)
+    values: dict[str, object] = dict(NOMINAL_TABLE)
     for key, value in changes.items():
         if value is None:
             del values[key]
@@ -60,8 +60,8 @@ def modified(**changes: object) -> dict[str, object]:
 @pytest.mark.parametrize(('values', 'words'), [
     (modified(m1=None), ["missing key(s)", "'m1'"]),
     (modified(m1=None, tau=None), ["'m1'", "'tau'"]),
-    ({**NOTES_TABLE, 'mass1': 2.0}, ['unknown key(s)', "'mass1'", 'valid keys']),
-    ({**NOTES_TABLE, 'I_1': 0.1}, ["'I_1'", "did you mean 'I1'"]),
+    ({**NOMINAL_TABLE, 'mass1': 2.0}, ['unknown key(s)', "'mass1'", 'valid keys']),
+    ({**NOMINAL_TABLE, 'I_1': 0.1}, ["'I_1'", "did you mean 'I1'"]),
     (modified(m1=-2.0), ["'m1' = -2.0", 'a mass must be positive']),
     (modified(I3=0.0), ["'I3' = 0.0", 'an inertia must be positive']),
     (modified(l1=-0.9), ["'l1'", 'a length must be positive']),
@@ -110,7 +110,7 @@ def test_missing_file_is_a_parameter_error(tmp_path: Path) -> None:
 
 def test_yaml_exponents_without_a_dot_are_numbers(tmp_path: Path) -> None:
     path = tmp_path / 'p.yaml'
-    text = yaml.safe_dump(NOTES_TABLE, sort_keys=False).replace('kappa: 0.09', 'kappa: 9e-2')
+    text = yaml.safe_dump(NOMINAL_TABLE, sort_keys=False).replace('kappa: 0.09', 'kappa: 9e-2')
     path.write_text(text, encoding='utf-8')
     assert sm.load_params(path).kappa == 0.09
 
@@ -138,7 +138,7 @@ def test_params_hash_is_stable_and_sensitive() -> None:
     digest = sm.params_hash(nominal)
     assert len(digest) == 64 and int(digest, 16) >= 0
     assert sm.params_hash(dataclasses.replace(nominal)) == digest
-    assert sm.params_hash(sm.params_from_mapping(dict(reversed(NOTES_TABLE.items())))) == \
+    assert sm.params_hash(sm.params_from_mapping(dict(reversed(NOMINAL_TABLE.items())))) == \
         digest
     bumped = dataclasses.replace(nominal, d2=math.nextafter(nominal.d2, 0.0))
     assert bumped.d2 != nominal.d2

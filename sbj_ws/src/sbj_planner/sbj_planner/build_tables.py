@@ -51,7 +51,8 @@ def make_executor(jobs: int, scheduler: str | None) -> Executor:
         except ImportError as err:
             raise PlannerError('--scheduler needs dask.distributed (pip install distributed)'
                                ) from err
-        return Client(scheduler).get_executor()
+        # distributed has no type hints: its Client and executor are untyped.
+        return Client(scheduler).get_executor()  # type: ignore[no-untyped-call,no-any-return]
     # Fresh interpreters: casadi objects and the parent's threads never cross a fork.
     return ProcessPoolExecutor(max_workers=jobs,
                                mp_context=multiprocessing.get_context('spawn'))

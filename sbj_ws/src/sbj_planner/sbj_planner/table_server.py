@@ -156,7 +156,7 @@ class TableServer(Node):
         """Publish the traces of the answers sent."""
         traces, self.traces = self.traces, []
         for impact, hops in traces:
-            self.tracer.send(impact, None, hops)  # type: ignore[arg-type]
+            self.tracer.send(impact, None, hops)
 
     def answer(self, request: GetPaddleTrajectory.Request,
                response: GetPaddleTrajectory.Response) -> GetPaddleTrajectory.Response:

@@ -231,7 +231,9 @@ class AmplitudeTable:
         fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
         try:
             with os.fdopen(fd, 'wb') as f:
-                np.savez(f, header=np.array(json.dumps(header, sort_keys=True)), **arrays)
+                # numpy's stub lets **arrays fill allow_pickle (bool); the names are ours.
+                np.savez(f, header=np.array(json.dumps(header, sort_keys=True)),
+                         **arrays)  # type: ignore[arg-type]
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path)

@@ -20,7 +20,7 @@ import math
 import os
 from pathlib import Path
 import time
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from sbj_model import (
@@ -36,6 +36,7 @@ from sbj_model import (
     state_after_strike,
     transition_problem,
 )
+from sbj_model.ocp import SolverName
 
 from sbj_planner.errors import TableBuildError, TableFileError
 from sbj_planner.ladder import PAPER_AMPLITUDES_DEG, SAME_AMPLITUDE_RAD
@@ -61,7 +62,7 @@ class BuildSettings:
 
     n_intervals: int = 60
     substeps: int = 1
-    solver: str = 'fatrop'
+    solver: SolverName = 'fatrop'
     #: iteration cap of the first, warm-started attempt at (22)
     quick_iterations: int = 25
     acceleration_reserve: float = PLANNING_ACCELERATION_RESERVE
@@ -119,6 +120,16 @@ def _max_abs(values: np.ndarray) -> float:
     return float(np.max(np.abs(values))) if values.size else 0.0
 
 
+class _ProblemOptions(TypedDict):
+    """The keywords of transition_problem that BuildSettings fixes."""
+
+    n_intervals: int
+    substeps: int
+    solver: SolverName
+    acceleration_reserve: float
+    stroke_reserve: float
+
+
 def build(params: ModelParams, amplitude_rad: float, *,
           grid: DeviationGrid | None = None, settings: BuildSettings | None = None,
           progress: Callable[[int, int], None] | None = None) -> AmplitudeTable:
@@ -126,9 +137,10 @@ def build(params: ModelParams, amplitude_rad: float, *,
     grid = grid or DeviationGrid.uniform()
     settings = settings or BuildSettings()
     started = time.perf_counter()
-    options = {'n_intervals': settings.n_intervals, 'substeps': settings.substeps,
-               'solver': settings.solver, 'acceleration_reserve': settings.acceleration_reserve,
-               'stroke_reserve': settings.stroke_reserve}
+    options: _ProblemOptions = {
+        'n_intervals': settings.n_intervals, 'substeps': settings.substeps,
+        'solver': settings.solver, 'acceleration_reserve': settings.acceleration_reserve,
+        'stroke_reserve': settings.stroke_reserve}
     exact_problem = transition_problem(params, amplitude_rad, relaxed=False, **options)
     relaxed_problem = transition_problem(params, amplitude_rad, relaxed=True, **options)
     constants = juggling_constants(params, amplitude_rad)

@@ -125,4 +125,5 @@ def raw_trajectory_knots(raw: bytes) -> tuple[Time, Knots] | str:
     if isinstance(parsed, str):
         return parsed
     start, t, z, v, a = parsed
-    return msg.header.stamp, (start, *(np.asarray(x, dtype=float) for x in (t, z, v, a)))
+    as_array = [np.asarray(x, dtype=float) for x in (t, z, v, a)]
+    return msg.header.stamp, (start, as_array[0], as_array[1], as_array[2], as_array[3])

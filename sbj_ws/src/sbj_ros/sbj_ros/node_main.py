@@ -72,7 +72,7 @@ def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -
     # A node that does not stop can be asked where it hangs: `kill -USR1 <pid>` prints every
     # thread's stack to stderr (the tests do so before they kill a node that hung).
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    rclpy.init(args=args)
+    rclpy.init(args=None if args is None else list(args))
     node: Node | None = None
     executor: SingleThreadedExecutor | None = None
     try:

@@ -35,7 +35,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from sbj_sim.ball import Phase, paddle_pose
+from sbj_sim.ball import BallState, Phase, paddle_pose
 from sbj_sim.drop_in import BallDropIn
 from sbj_sim.plant import Plant, PlantConfig, PlantError, SensorConfig, plant_params
 
@@ -47,6 +47,8 @@ MARKER_PERIOD_S = 1.0 / 30.0
 MAX_PUSHED_AMPLITUDE_RAD = math.radians(45.0)
 #: Scheduled impacts kept for the sample right after each (the commander schedules one ahead).
 MAX_SAMPLE_TIMES = 8
+#: The ball as one physics step leaves it: state, phase, impacts so far.
+BallSnapshot = tuple[BallState, Phase, int]
 
 
 class SimNode(Node):
@@ -335,7 +337,7 @@ class SimNode(Node):
                 return  # a normal stop: the context went down under the last publish
             self.fail(f'physics stopped: {type(err).__name__}: {err}')
 
-    def step(self, decimation: int) -> tuple[float, np.ndarray, tuple | None]:
+    def step(self, decimation: int) -> tuple[float, np.ndarray, BallSnapshot | None]:
         """Advance the plant to now and publish its samples; return (t, state, ball)."""
         now = self.get_clock().now().nanoseconds * 1e-9
         with self.lock:
@@ -393,7 +395,8 @@ class SimNode(Node):
         msg.velocity.x, msg.velocity.y = state.vx, state.vy  # type: ignore[attr-defined]
         self.ball_states.publish(msg)
 
-    def publish_markers(self, t: float, state: np.ndarray, ball: tuple | None) -> None:
+    def publish_markers(self, t: float, state: np.ndarray, ball: BallSnapshot | None
+                        ) -> None:
         """Publish pendulum, paddle and ball for rviz or Foxglove."""
         stamp = to_time(self.t0 + t)
         pose = paddle_pose(self.true_params, float(state[0]), 0.0, float(state[2]), 0.0)

@@ -23,8 +23,8 @@ from sbj_sim.ball_stability import (
 )
 
 DT = 1e-3
-# The reference figures of the notes (nominal parameters): t_F at 20 and 30 deg.
-NOTES_FLIGHT_TIME = {20.0: 0.9375, 30.0: 0.9465}
+# The reference figures of the feasibility study (nominal parameters): t_F at 20 and 30 deg.
+STUDY_FLIGHT_TIME = {20.0: 0.9375, 30.0: 0.9465}
 
 
 @functools.cache
@@ -68,7 +68,7 @@ def test_fixed_point_is_a_fixed_point_of_the_exact_map() -> None:
 @pytest.mark.parametrize('amplitude_deg', [20.0, 25.0, 30.0])
 def test_flat_paddle_is_unstable(amplitude_deg: float) -> None:
     result = _result(amplitude_deg, kappa=0.0)
-    assert 1.2 < result.max_abs_eigenvalue < 1.35  # notes: 1.23 - 1.31
+    assert 1.2 < result.max_abs_eigenvalue < 1.35  # feasibility study: 1.23 - 1.31
     assert not result.stable
 
 
@@ -76,17 +76,17 @@ def test_flat_paddle_is_unstable(amplitude_deg: float) -> None:
 def test_default_curvature_is_stable(amplitude_deg: float) -> None:
     result = _result(amplitude_deg)
     assert result.stable
-    assert result.max_abs_eigenvalue < 0.88  # notes: worst 0.87 over 20 - 30 deg
+    assert result.max_abs_eigenvalue < 0.88  # feasibility study: worst 0.87 over 20 - 30 deg
     assert result.on_paddle and abs(result.impact_point) < 0.03
     assert abs(result.time_offset) < 1e-3
 
 
 @pytest.mark.parametrize(('amplitude_deg', 'impact_point_mm'), [(20.0, -13.7), (30.0, 17.2)])
-def test_point_ball_reproduces_the_notes_impact_points(amplitude_deg: float,
+def test_point_ball_reproduces_the_study_impact_points(amplitude_deg: float,
                                                        impact_point_mm: float) -> None:
-    # Notes: 14 mm inside to 17 mm outside the centre, t_F of the notes' table.
+    # Feasibility study: 14 mm inside to 17 mm outside the centre, t_F of its figures.
     setup = strike_setup(_params(), math.radians(amplitude_deg),
-                         NOTES_FLIGHT_TIME[amplitude_deg], radius=0.0)
+                         STUDY_FLIGHT_TIME[amplitude_deg], radius=0.0)
     point = fixed_point(setup)
     assert 1e3 * point[1] == pytest.approx(impact_point_mm, abs=0.15)
 
