@@ -93,7 +93,10 @@ class CycleClient(Protocol):
     """What the cycle drives: a `DriveController`, or anything with the same three hooks."""
 
     answered: threading.Event
-    answer_time: float
+
+    @property
+    def answer_time(self) -> float:
+        """Return when the last complete answer came in [s, perf_counter]."""
 
     def before_sync(self) -> None:
         """Send the RPDO prepared for this SYNC."""

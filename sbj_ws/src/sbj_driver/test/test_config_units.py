@@ -6,7 +6,17 @@ import math
 
 import canopen
 import pytest
-from sbj_driver.cia402 import DriveState, describe_error, state_of, statusword_of
+from sbj_driver.cia402 import (
+    CONTROLWORD,
+    RESUMABLE_IN_QUICK_STOP,
+    TRANSITIONS,
+    DeviceCommand,
+    DriveState,
+    command_of,
+    describe_error,
+    state_of,
+    statusword_of,
+)
 from sbj_driver.config import EDS_DRIVE, EDS_ENCODER, DriverConfig, EncoderSource, eds_path
 from sbj_driver.errors import DriverConfigError
 from sbj_driver.units import Units
@@ -17,6 +27,45 @@ def test_statusword_and_state_agree(state: DriveState) -> None:
     word = statusword_of(state)
     assert state_of(word) is state
     assert state_of(word | 0x3200) is state  # remote, target followed, following error
+
+
+@pytest.mark.parametrize(('name', 'command'), [
+    ('shutdown', DeviceCommand.SHUTDOWN), ('switch_on', DeviceCommand.SWITCH_ON),
+    ('enable_operation', DeviceCommand.ENABLE_OPERATION),
+    ('disable_voltage', DeviceCommand.DISABLE_VOLTAGE), ('quick_stop', DeviceCommand.QUICK_STOP),
+])
+def test_the_drivers_controlwords_decode_to_their_commands(name: str,
+                                                           command: DeviceCommand) -> None:
+    assert command_of(CONTROLWORD[name]) is command
+    assert command_of(CONTROLWORD[name] | 0xFFF0) is command  # bits 4-15 do not matter
+
+
+_S = DriveState
+_C = DeviceCommand
+
+
+@pytest.mark.parametrize(('state', 'command', 'expected'), [
+    (_S.SWITCH_ON_DISABLED, _C.SHUTDOWN, _S.READY_TO_SWITCH_ON),
+    (_S.SWITCH_ON_DISABLED, _C.ENABLE_OPERATION, _S.SWITCH_ON_DISABLED),  # no such transition
+    (_S.READY_TO_SWITCH_ON, _C.ENABLE_OPERATION, _S.OPERATION_ENABLED),
+    (_S.READY_TO_SWITCH_ON, _C.QUICK_STOP, _S.SWITCH_ON_DISABLED),
+    (_S.SWITCHED_ON, _C.SHUTDOWN, _S.READY_TO_SWITCH_ON),
+    (_S.OPERATION_ENABLED, _C.QUICK_STOP, _S.QUICK_STOP_ACTIVE),
+    (_S.OPERATION_ENABLED, _C.SWITCH_ON, _S.SWITCHED_ON),
+    (_S.OPERATION_ENABLED, _C.ENABLE_OPERATION, _S.OPERATION_ENABLED),
+    (_S.QUICK_STOP_ACTIVE, _C.SHUTDOWN, _S.QUICK_STOP_ACTIVE),
+    (_S.QUICK_STOP_ACTIVE, _C.DISABLE_VOLTAGE, _S.SWITCH_ON_DISABLED),
+    (_S.FAULT, _C.ENABLE_OPERATION, _S.FAULT),  # only the fault reset leaves FAULT
+])
+def test_the_power_state_machine_table(state: DriveState, command: DeviceCommand,
+                                       expected: DriveState) -> None:
+    assert TRANSITIONS.get((state, command), state) is expected
+
+
+def test_every_controlword_is_one_command_and_only_quick_stop_resumes_conditionally() -> None:
+    assert {command_of(word) for word in range(16)} == set(DeviceCommand)
+    assert {(_S.QUICK_STOP_ACTIVE, _C.ENABLE_OPERATION)} == RESUMABLE_IN_QUICK_STOP
+    assert TRANSITIONS.keys() >= RESUMABLE_IN_QUICK_STOP
 
 
 def test_error_codes_are_named() -> None:

@@ -346,7 +346,7 @@ def test_the_first_sample_after_a_nominal_impact_goes_out_at_once(rig: Any) -> N
     stamps = [s.stamp_s for s in rig.samples[count:]]
     after = [t for t in stamps if t >= impact]
     assert after and after[0] - impact < 2 * rig.config.period_s, (impact, stamps[:12])
-    assert not rig.controller._sample_times  # consumed
+    assert not rig.controller.step.sample_times  # consumed
 
 
 def test_the_joint_states_keep_their_rate_when_syncs_are_skipped(rig: Any) -> None:

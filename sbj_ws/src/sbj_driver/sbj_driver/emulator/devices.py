@@ -29,13 +29,28 @@ import canopen
 from canopen.sdo import SdoAbortedError
 
 from sbj_driver.cia402 import (
+    COMMUNICATION_PROFILE,
+    ERROR_FOLLOWING,
+    ERROR_OVER_CURRENT,
+    ERROR_REGISTER_GENERIC,
+    ERROR_SYNC_LOST,
+    FAULT_RESET_BIT,
     MODE_CSP,
+    RESUMABLE_IN_QUICK_STOP,
+    SDO_ABORT_VALUE_RANGE,
     STATUS_FOLLOWING_ERROR,
     STATUS_REMOTE,
     STATUS_TARGET_FOLLOWED,
+    TRANSITIONS,
     DriveState,
+    NmtCommand,
+    ObjectIndex,
+    command_of,
+    quick_stop_disables,
+    quick_stop_holds,
     statusword_of,
 )
+from sbj_driver.config import AUX_POSITION_INDEX
 from sbj_driver.emulator.world import EmulatedAxis
 from sbj_driver.units import Units
 
@@ -43,11 +58,6 @@ __all__ = ['DriveEmulator', 'EmulatedNode', 'EncoderEmulator', 'FaultKind', 'Tar
 
 logger = logging.getLogger(__name__)
 
-_ABORT_VALUE_RANGE = 0x06090030
-
-ERROR_OVER_CURRENT = 0x2310
-ERROR_FOLLOWING = 0x8611
-ERROR_SYNC_LOST = 0x8700
 _HISTORY = 30
 """Periods of (time, demand, position, velocity) logged with a following-error fault."""
 
@@ -93,20 +103,21 @@ class EmulatedNode:
         """Send the boot-up message and enter PRE-OPERATIONAL (after power-on or a reset)."""
         self.operational = False
         self._pending.clear()
-        self.node.nmt.send_command(0x82)  # state INITIALISING: sends the boot-up message
-        self.node.nmt.send_command(0x80)  # PRE-OPERATIONAL
+        # canopen's NMT state INITIALISING: sends the boot-up message.
+        self.node.nmt.send_command(NmtCommand.RESET_COMMUNICATION)
+        self.node.nmt.send_command(NmtCommand.ENTER_PRE_OPERATIONAL)
 
     def on_nmt(self, command: int) -> None:
         """React to an NMT command addressed to this node (after canopen's own handling)."""
-        if command in (0x81, 0x82):
-            if command == 0x81:
+        if command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
+            if command == NmtCommand.RESET_NODE:
                 self.reset_application()
             self._reset_communication()
             self.boot()
-        elif command == 0x01:
+        elif command == NmtCommand.START:
             self._load_pdos()
             self.operational = True
-        elif command in (0x02, 0x80):
+        elif command in (NmtCommand.STOP, NmtCommand.ENTER_PRE_OPERATIONAL):
             self.operational = False
 
     def reset_application(self) -> None:
@@ -114,7 +125,7 @@ class EmulatedNode:
         self.node.data_store.clear()
 
     def _reset_communication(self) -> None:
-        for index in [i for i in self.node.data_store if 0x1000 <= i <= 0x1FFF]:
+        for index in [i for i in self.node.data_store if i in COMMUNICATION_PROFILE]:
             del self.node.data_store[index]
 
     def _load_pdos(self) -> None:
@@ -198,9 +209,11 @@ class EncoderEmulator(EmulatedNode):
         self.angle_rad = 0.0
 
     def _read_hook(self, index: int, subindex: int, od: Any) -> Any:
-        if index == 0x6004:
+        if index == ObjectIndex.ENCODER_POSITION:
             return self.units.encoder_counts_of(self.angle_rad)
-        if index in (0x6001, 0x6002, 0x6501):
+        if index in (ObjectIndex.ENCODER_MEASURING_UNITS_PER_REV,
+                     ObjectIndex.ENCODER_TOTAL_MEASURING_RANGE,
+                     ObjectIndex.ENCODER_SINGLE_TURN_RESOLUTION):
             return self.units.counts_per_rev
         return None
 
@@ -287,7 +300,8 @@ class DriveEmulator(EmulatedNode):
             self.state = DriveState.SWITCH_ON_DISABLED
 
     def _command(self, cw: int) -> None:
-        rising = bool(cw & 0x80) and not self._controlword & 0x80
+        """Apply a controlword: the fault reset from FAULT, else the table's transition."""
+        rising = bool(cw & FAULT_RESET_BIT) and not self._controlword & FAULT_RESET_BIT
         self._controlword = cw
         state = self.state
         if state is DriveState.FAULT:
@@ -299,45 +313,13 @@ class DriveEmulator(EmulatedNode):
                 if self.operational:
                     self.node.emcy.reset()
             return
-        if state is DriveState.FAULT_REACTION_ACTIVE or cw & 0x80:
+        if state is DriveState.FAULT_REACTION_ACTIVE or cw & FAULT_RESET_BIT:
             return
-        disable_voltage = not cw & 0x02
-        quick_stop = cw & 0x06 == 0x02
-        shutdown = cw & 0x07 == 0x06
-        switch_on = cw & 0x0F == 0x07
-        enable = cw & 0x0F == 0x0F
-        new = state
-        if state is DriveState.SWITCH_ON_DISABLED:
-            if shutdown:
-                new = DriveState.READY_TO_SWITCH_ON
-        elif state is DriveState.READY_TO_SWITCH_ON:
-            if disable_voltage or quick_stop:
-                new = DriveState.SWITCH_ON_DISABLED
-            elif switch_on:
-                new = DriveState.SWITCHED_ON
-            elif enable:
-                new = DriveState.OPERATION_ENABLED
-        elif state is DriveState.SWITCHED_ON:
-            if disable_voltage or quick_stop:
-                new = DriveState.SWITCH_ON_DISABLED
-            elif shutdown:
-                new = DriveState.READY_TO_SWITCH_ON
-            elif enable:
-                new = DriveState.OPERATION_ENABLED
-        elif state is DriveState.OPERATION_ENABLED:
-            if disable_voltage:
-                new = DriveState.SWITCH_ON_DISABLED
-            elif quick_stop:
-                new = DriveState.QUICK_STOP_ACTIVE
-            elif shutdown:
-                new = DriveState.READY_TO_SWITCH_ON
-            elif switch_on:
-                new = DriveState.SWITCHED_ON
-        elif state is DriveState.QUICK_STOP_ACTIVE:
-            if disable_voltage:
-                new = DriveState.SWITCH_ON_DISABLED
-            elif enable and self._quick_stop_option() >= 5:
-                new = DriveState.OPERATION_ENABLED
+        transition = (state, command_of(cw))
+        new = TRANSITIONS.get(transition, state)
+        if transition in RESUMABLE_IN_QUICK_STOP and not quick_stop_holds(
+                self._quick_stop_option()):
+            new = state
         if new is DriveState.OPERATION_ENABLED and state is not new:
             self._demand_m = target = self.units.paddle_of(self._target)
             self._segment = (self._clock, target, target)
@@ -346,7 +328,7 @@ class DriveEmulator(EmulatedNode):
         self.state = new
 
     def _quick_stop_option(self) -> int:
-        return int(self._od_value(0x605A, 2))
+        return int(self._od_value(ObjectIndex.QUICK_STOP_OPTION, 2))
 
     def _od_value(self, index: int, default: int, subindex: int = 0) -> int:
         """Return a parameter object's value (cached until the next write)."""
@@ -371,7 +353,7 @@ class DriveEmulator(EmulatedNode):
         powered = self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE)
         self.state = DriveState.FAULT_REACTION_ACTIVE if powered else DriveState.FAULT
         if self.operational:
-            self.node.emcy.send(code, 0x01)
+            self.node.emcy.send(code, ERROR_REGISTER_GENERIC)
 
     def inject(self, kind: FaultKind) -> None:
         """Inject a fault (see `FaultKind`)."""
@@ -469,12 +451,13 @@ class DriveEmulator(EmulatedNode):
                 axis.follow(demand)
             self._check_following(demand)
         elif state in (DriveState.QUICK_STOP_ACTIVE, DriveState.FAULT_REACTION_ACTIVE):
-            decel = self._od_value(0x6085, 0) / self.units.paddle.counts_per_meter
+            decel = (self._od_value(ObjectIndex.QUICK_STOP_DECELERATION, 0)
+                     / self.units.paddle.counts_per_meter)
             axis.brake(decel)
             if axis.v == 0.0:
                 if state is DriveState.FAULT_REACTION_ACTIVE:
                     self.state = DriveState.FAULT
-                elif self._quick_stop_option() in (1, 2, 3, 4):
+                elif quick_stop_disables(self._quick_stop_option()):
                     self.state = DriveState.SWITCH_ON_DISABLED
         else:
             # Not in CSP or not powered: the axis is held (it is at rest in every normal case).
@@ -483,8 +466,8 @@ class DriveEmulator(EmulatedNode):
 
     def _software_limits(self) -> tuple[int, int] | None:
         """Return the software position limits 0x607D [counts], or None if unset."""
-        low = self._od_value(0x607D, -(2**31), 1)
-        high = self._od_value(0x607D, 2**31 - 1, 2)
+        low = self._od_value(ObjectIndex.SOFTWARE_POSITION_LIMIT, -(2**31), 1)
+        high = self._od_value(ObjectIndex.SOFTWARE_POSITION_LIMIT, 2**31 - 1, 2)
         return (low, high) if low < high else None
 
     def _clamped_target(self) -> int:
@@ -493,10 +476,10 @@ class DriveEmulator(EmulatedNode):
 
     def _check_following(self, demand_m: float) -> None:
         error = self.units.counts_of(demand_m) - self.units.counts_of(self.axis.z)
-        window = self._od_value(0x6065, 0)
+        window = self._od_value(ObjectIndex.FOLLOWING_ERROR_WINDOW, 0)
         if window and abs(error) > window:
             self._over_window += 1
-            timeout_ms = self._od_value(0x6066, 0)
+            timeout_ms = self._od_value(ObjectIndex.FOLLOWING_ERROR_TIMEOUT, 0)
             if self._over_window * self.axis.dt * 1000.0 > timeout_ms:
                 self._following = True
                 if not self._jammed:
@@ -511,7 +494,8 @@ class DriveEmulator(EmulatedNode):
         logger.warning(
             'emulator: following error beyond the window (0x6065 %d counts for 0x6066 %d ms); '
             'the last periods as (t - now [ms], demand, position [mm], velocity [m/s]): %s',
-            self._od_value(0x6065, 0), self._od_value(0x6066, 0),
+            self._od_value(ObjectIndex.FOLLOWING_ERROR_WINDOW, 0),
+            self._od_value(ObjectIndex.FOLLOWING_ERROR_TIMEOUT, 0),
             ' '.join(f'({(t - t_last) * 1e3:.2f}, {d * 1e3:.3f}, {z * 1e3:.3f}, {v:.3f})'
                      for t, d, z, v in rows))
         logger.warning('emulator: the targets latched as (t - now [ms], target [mm]): %s',
@@ -521,39 +505,39 @@ class DriveEmulator(EmulatedNode):
     # ---- dictionary hooks
 
     def _read_hook(self, index: int, subindex: int, od: Any) -> Any:
-        if index == 0x6041:
+        if index == ObjectIndex.STATUSWORD:
             word = statusword_of(self.state) | STATUS_REMOTE
             if self.state is DriveState.OPERATION_ENABLED and self.mode == MODE_CSP:
                 word |= STATUS_TARGET_FOLLOWED
             if self._following:
                 word |= STATUS_FOLLOWING_ERROR
             return word
-        if index == 0x6064:
+        if index == ObjectIndex.POSITION_ACTUAL:
             return self.units.counts_of(self.axis.z + self.axis.v * self.latch_delay_s)
-        if index == 0x606C:
+        if index == ObjectIndex.VELOCITY_ACTUAL:
             return round(self.axis.v * self.units.paddle.counts_per_meter)
-        if index == 0x6062:
+        if index == ObjectIndex.POSITION_DEMAND:
             return self.units.counts_of(self._demand_m)
-        if index == 0x60F4:
+        if index == ObjectIndex.FOLLOWING_ERROR_ACTUAL:
             return self.units.counts_of(self._demand_m) - self.units.counts_of(self.axis.z)
-        if index == 0x6061:
+        if index == ObjectIndex.MODES_OF_OPERATION_DISPLAY:
             return self.mode
-        if index == 0x603F:
+        if index == ObjectIndex.ERROR_CODE:
             return self.error_code
-        if index == 0x1001:
-            return 0x01 if self.error_code else 0x00
-        if index == 0x20A0:
+        if index == ObjectIndex.ERROR_REGISTER:
+            return ERROR_REGISTER_GENERIC if self.error_code else 0x00
+        if index == AUX_POSITION_INDEX:
             return self.units.encoder_counts_of(self.aux_angle_rad)
         return None
 
     def _write_hook(self, index: int, subindex: int, od: Any, data: bytes) -> None:
-        if index == 0x6040:
+        if index == ObjectIndex.CONTROLWORD:
             self._command(int(od.decode_raw(data)))
-        elif index == 0x6060:
+        elif index == ObjectIndex.MODES_OF_OPERATION:
             mode = int(od.decode_raw(data))
             if mode not in (0, MODE_CSP):
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+                raise SdoAbortedError(SDO_ABORT_VALUE_RANGE)
             self.mode = mode
-        elif index == 0x607A:
+        elif index == ObjectIndex.TARGET_POSITION:
             self._target = int(od.decode_raw(data))
         self._values.clear()

@@ -30,6 +30,7 @@ from typing import Any
 import canopen
 from sbj_model.limits import PaddleLimits
 
+from sbj_driver.cia402 import NMT_COB_ID, SYNC_COB_ID
 from sbj_driver.config import DriverConfig, EncoderSource
 from sbj_driver.emulator.devices import (
     DriveEmulator,
@@ -118,8 +119,8 @@ class Emulator:
         if driver_config.encoder_source is EncoderSource.CANOPEN_ENCODER:
             self.encoder = EncoderEmulator(self.network, driver_config.encoder_node_id,
                                            str(driver_config.encoder_eds), units)
-        self.network.subscribe(0, self._on_nmt)
-        self.network.subscribe(0x80, self._on_sync)
+        self.network.subscribe(NMT_COB_ID, self._on_nmt)
+        self.network.subscribe(SYNC_COB_ID, self._on_sync)
         self._lock = threading.Lock()
         self._grid = SyncGrid(self.period_s)
         self._step = 0

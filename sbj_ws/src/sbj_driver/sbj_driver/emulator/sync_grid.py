@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 
+from sbj_driver.errors import DriverConfigError
+
 __all__ = ['SyncGrid']
 
 _ROUNDING = 1e-3
@@ -45,7 +47,7 @@ class SyncGrid:
     def __init__(self, period_s: float, *, window_slots: int = 1000,
                  drift_fraction: float = 0.25) -> None:
         if not (math.isfinite(period_s) and period_s > 0.0):
-            raise ValueError(f'period_s={period_s} must be positive')
+            raise DriverConfigError(f'period_s={period_s} must be positive')
         self.period_s = period_s
         self.window_slots = window_slots
         self.drift_fraction = drift_fraction

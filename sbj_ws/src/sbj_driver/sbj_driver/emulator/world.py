@@ -30,6 +30,8 @@ from sbj_model.limits import (
     limit_step,
 )
 
+from sbj_driver.errors import DriverConfigError
+
 __all__ = ['BallSnapshot', 'ClampedWorld', 'EmulatedAxis', 'World']
 
 
@@ -107,7 +109,7 @@ class EmulatedAxis:
     def __init__(self, limits: PaddleLimits, dt: float, servo_lag_s: float,
                  position_m: float) -> None:
         if not (math.isfinite(servo_lag_s) and servo_lag_s >= 0.0):
-            raise ValueError(f'servo_lag_s={servo_lag_s} must be finite and >= 0')
+            raise DriverConfigError(f'servo_lag_s={servo_lag_s} must be finite and >= 0')
         self.limits = limits
         self.dt = dt
         self._alpha = 1.0 - math.exp(-dt / servo_lag_s) if servo_lag_s > 0.0 else 1.0
