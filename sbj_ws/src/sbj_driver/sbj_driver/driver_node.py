@@ -415,9 +415,10 @@ def main(args: Sequence[str] | None = None) -> int:
     """Run the driver node until SIGINT/SIGTERM; bring the axis to rest before exiting.
 
     Not `sbj_ros.node_main.run_node`: with rclpy's default signal handling the context is
-    already shut down when our code sees the interrupt, so nothing could be published or logged
-    while the axis is brought to rest, and it could be left moving. Here rclpy installs no handler; SIGINT and SIGTERM only set
-    a flag, the spin_once loop notices it, the node brakes the axis to rest within the limits
+    already shut down when our code sees the interrupt, so nothing could be published or
+    logged while the axis is brought to rest, and it could be left moving. Here rclpy installs
+    no handler; SIGINT and SIGTERM only set a flag, the spin_once loop notices it, the node
+    brakes the axis to rest within the limits
     and disables the drive (the CAN cycle keeps running until then), reports the final state
     on stdout and in the log, and only then is rclpy shut down. The exit code is 0 if the axis
     was brought to rest, 3 if not, 1 if the node could not start.
