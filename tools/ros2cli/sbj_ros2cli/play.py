@@ -574,31 +574,34 @@ class Player:
 
 # ---- the verb -------------------------------------------------------------------------------
 
-def _positive_float(text: str) -> float:
+def _number(text: str, kind: type[float] | type[int]) -> float:
+    """Parse an argument as rosbag2's argparse types do, with their messages."""
     try:
-        value = float(text)
+        value = kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f'{text} is not the valid type (float)') from None
-    if not value > 0.0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(
+            f'{text} is not the valid type ({kind.__name__})') from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f'{text} is not a finite number')
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _number(text, float)
+    if not value > 0.0:
         raise argparse.ArgumentTypeError(f'{text} is not in the valid range (> 0.0)')
     return value
 
 
 def _not_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text} is not the valid type (float)') from None
-    if not value >= 0.0 or not math.isfinite(value):
+    value = _number(text, float)
+    if value < 0.0:
         raise argparse.ArgumentTypeError(f'Value {text} is less than zero.')
     return value
 
 
 def _not_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text} is not the valid type (int)') from None
+    value = int(_number(text, int))
     if value < 0:
         raise argparse.ArgumentTypeError(f'Value {value} is less than zero.')
     return value
