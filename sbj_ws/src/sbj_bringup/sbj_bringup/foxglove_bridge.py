@@ -433,6 +433,9 @@ class FoxgloveBridge(Node):
     def _get(self, node: str, names: Sequence[str]) -> list[ParameterMsg]:
         """Return the node's parameters of these names (all of them if names is empty)."""
         clients = self._clients_of(node)
+        if not (clients.list_client.service_is_ready() and clients.get_client.service_is_ready()):
+            # A node without parameter services (a player, a recorder) would cost a timeout.
+            raise BridgeCallError(f'{node} offers no parameter services')
         if not names:
             listed = wait_for(clients.list_client.call_async(ListParameters.Request()),
                               PARAMETER_TIMEOUT_S, f'{node}/list_parameters')
