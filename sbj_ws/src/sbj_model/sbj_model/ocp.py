@@ -25,6 +25,12 @@ and bounds, as an MX graph in which the N RK4 steps are one `map` of a single st
 is compiled to C together with its derivatives (gcc, about 2 s once per process). The Hessian of
 the Lagrangian then costs about 0.25 ms an evaluation instead of 1.4 ms; solutions agree with the
 SX build to 1e-13.
+
+`compiled=True` (the table build) is the same MX graph with the stage taken from the disk cache
+of `sbj_model.compiled_code`: the stage and its one-direction derivatives compiled once per
+machine (about 1.3 s), then loaded in milliseconds by every later process; without a C
+compiler it warns and builds the SX NLP. Solutions agree with the SX build to solver tolerance
+(1e-13 on the nominal problem, measured).
 """
 
 from __future__ import annotations
@@ -38,11 +44,13 @@ import os
 import tempfile
 import time
 from typing import Any, Literal
+import warnings
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sbj_model.compiled_code import CompiledCodeWarning, CompilerMissingError, compiled_function
 from sbj_model.errors import InfeasibleAmplitudeError, SolverError
 from sbj_model.juggling import JugglingConstants, check_amplitude, striking_motion
 from sbj_model.model import STATE_SIZE, FloatArray, StateTrajectory, integrator_step_dt
@@ -237,11 +245,18 @@ class _CompiledNlp:
 
 @functools.lru_cache(maxsize=32)
 def _compiled_nlp(params: ModelParams, n_intervals: int, substeps: int, solver: str,
-                  relaxed: bool, reserves: tuple[float, float], jit: bool = False
-                  ) -> _CompiledNlp:
+                  relaxed: bool, reserves: tuple[float, float], jit: bool = False,
+                  compiled: bool = False) -> _CompiledNlp:
     n = n_intervals
     if jit:
         return _compiled_nlp_jit(params, n, substeps, solver, relaxed, reserves)
+    if compiled:
+        try:
+            return _compiled_nlp_cached(params, n, substeps, solver, relaxed, reserves)
+        except CompilerMissingError as err:
+            warnings.warn(f'transition problem: {err}; solving with the uncompiled (SX) '
+                          'functions, about five times slower', CompiledCodeWarning,
+                          stacklevel=2)
     step = integrator_step_dt(params, substeps)
     w = ca.SX.sym('w', n * _STAGE + STATE_SIZE)
     p = ca.SX.sym('p', _N_P)
@@ -328,6 +343,28 @@ def _compiled_nlp_jit(params: ModelParams, n: int, substeps: int, solver: str, r
                           ) from err
 
 
+def _stage_function(params: ModelParams, substeps: int) -> ca.Function:
+    """Return the RK4 stage (s, u, dt) -> s_next as one SX Function (what gets compiled)."""
+    step = integrator_step_dt(params, substeps)
+    s_sym, u_sym, dt_sym = ca.SX.sym('s', STATE_SIZE), ca.SX.sym('u'), ca.SX.sym('dt')
+    return ca.Function('sbj_transition_stage', [s_sym, u_sym, dt_sym],
+                       [step(s_sym, u_sym, dt_sym)], ['s', 'u', 'dt'], ['s_next'])
+
+
+def _compiled_nlp_cached(params: ModelParams, n: int, substeps: int, solver: str,
+                         relaxed: bool, reserves: tuple[float, float]) -> _CompiledNlp:
+    """Return the NLP of `_compiled_nlp` as MX over the disk-cached compiled stage."""
+    stage = compiled_function(_stage_function(params, substeps))
+    w = ca.MX.sym('w', n * _STAGE + STATE_SIZE)
+    p = ca.MX.sym('p', _N_P)
+    xs, us = _stages(w, n)
+    mapped = stage.map(n, 'serial')(ca.horzcat(*xs[:n]), ca.horzcat(*us), p[_P_DURATION] / n)
+    nlp, scale = _transcription(w, p, [mapped[:, k] for k in range(n)], relaxed)
+    lbx, ubx = _bounds(params, n, reserves)
+    return _CompiledNlp(nlp, solver, lbx, ubx, _initial_guess_function(params, n, substeps),
+                        objective_scale=scale)
+
+
 def _initial_guess_function(params: ModelParams, n: int, substeps: int) -> ca.Function:
     """Return (s_start, s_target, duration) -> (w, ...) a dynamically consistent first guess.
 
@@ -378,7 +415,7 @@ class TransitionProblem:
                  substeps: int, solver: str, relaxed: bool,
                  reserves: tuple[float, float] = (PLANNING_ACCELERATION_RESERVE,
                                                   PLANNING_STROKE_RESERVE),
-                 jit: bool = False) -> None:
+                 jit: bool = False, compiled: bool = False) -> None:
         self.params = params
         self.constants = constants
         self.n_intervals = n_intervals
@@ -391,8 +428,9 @@ class TransitionProblem:
         self.t = np.linspace(0.0, self.duration, n_intervals + 1)
         self.t.setflags(write=False)
         self.jit = jit
+        self.compiled = compiled
         self._nlp = _compiled_nlp(params, n_intervals, substeps, solver, relaxed, reserves,
-                                  jit)
+                                  jit, compiled)
 
     def parameter_vector(self, initial_state: ArrayLike) -> FloatArray:
         """Return the NLP parameter p = [initial_state, target, duration]."""
@@ -483,14 +521,16 @@ def transition_problem(params: ModelParams, amplitude_rad: float, *,
                        relaxed: bool = False, substeps: int = DEFAULT_SUBSTEPS,
                        acceleration_reserve: float = PLANNING_ACCELERATION_RESERVE,
                        stroke_reserve: float = PLANNING_STROKE_RESERVE,
-                       jit: bool = False) -> TransitionProblem:
+                       jit: bool = False, compiled: bool = False) -> TransitionProblem:
     """Return the compiled transition problem (22), or (27) if relaxed, at amplitude Phi [rad].
 
     The reserves (fraction of u_max, metres of stroke at each end) keep the plans a little
     inside the paddle's limits for the limiter's discrete-time tracking; 0 gives the paper's
     bounds exactly. jit compiles the stage dynamics and their derivatives to C (see the module
-    docstring; raises SolverError without a C compiler). Raises InfeasibleAmplitudeError when a
-    juggling constraint fails before any solve.
+    docstring; raises SolverError without a C compiler). compiled takes the compiled stage from
+    the disk cache instead (no compile after the first process; without a C compiler it warns
+    and uses the SX build). Raises InfeasibleAmplitudeError when a juggling constraint fails
+    before any solve.
     """
     if not (0.0 <= acceleration_reserve < 0.5 and 0.0 <= stroke_reserve < 0.02):
         raise ValueError(f'reserves must lie in [0, 0.5) of u_max and [0, 0.02) m, got '
@@ -504,7 +544,7 @@ def transition_problem(params: ModelParams, amplitude_rad: float, *,
     return TransitionProblem(params, constants, n_intervals=int(n_intervals),
                              substeps=int(substeps), solver=solver, relaxed=bool(relaxed),
                              reserves=(float(acceleration_reserve), float(stroke_reserve)),
-                             jit=bool(jit))
+                             jit=bool(jit), compiled=bool(compiled))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

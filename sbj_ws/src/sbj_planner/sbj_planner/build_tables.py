@@ -35,10 +35,13 @@ _BUILD_LOCK = threading.Lock()
 
 
 def build_and_save(params: ModelParams, amplitude_rad: float, grid: DeviationGrid,
-                   settings: BuildSettings, out: Path) -> TableSummary:
-    """Build one amplitude's table and write it (a worker process runs this)."""
+                   settings: BuildSettings, out: Path, compiled: bool = True) -> TableSummary:
+    """Build one amplitude's table and write it (a worker process runs this).
+
+    compiled: the RK4 stage compiled to C from the disk cache (see `tables.build`).
+    """
     with _BUILD_LOCK:
-        table = build(params, amplitude_rad, grid=grid, settings=settings)
+        table = build(params, amplitude_rad, grid=grid, settings=settings, compiled=compiled)
     table.save(table_path(out, amplitude_rad))
     return TableSummary.of(table)
 
@@ -99,6 +102,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument('--missing-only', action='store_true',
                         help='skip amplitudes whose table in --out loads and was built with '
                         'these settings')
+    parser.add_argument('--uncompiled', action='store_true',
+                        help='solve with the uncompiled (SX) functions instead of the stage '
+                        'compiled to C and cached on disk (slower; same tables within solver '
+                        'tolerance)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     args = parser.parse_args(argv)
     if args.jobs < 1:
@@ -142,6 +149,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
     print(f'build_tables: {len(amplitudes_deg)} amplitudes x {grid.shape[0] * grid.shape[1]} '
           f'entries, {args.solver}, N = {args.intervals}, '
+          f'{"uncompiled" if args.uncompiled else "compiled stage"}, '
           f'{f"on {args.scheduler}" if args.scheduler else f"{args.jobs} jobs"}, into {out}')
     started = time.perf_counter()
     rows: list[TableSummary] = []
@@ -154,7 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     with executor, tqdm(total=len(amplitudes_deg), unit='amp', disable=args.quiet,
                         file=sys.stderr) as bar:
         futures: dict[Future[TableSummary], float] = {
-            executor.submit(build_and_save, params, math.radians(a), grid, settings, out): a
+            executor.submit(build_and_save, params, math.radians(a), grid, settings, out,
+                            not args.uncompiled): a
             for a in amplitudes_deg}
         for future in as_completed(futures):
             amp = futures[future]

@@ -10,6 +10,13 @@ for (27), so the optimum of (27) has Q_f-weighted final error e^T Q_f e <= J22 <
 u_max^2 (t_F - 2 tau). An entry whose (27) error exceeds that bound is proven relaxed. Below
 the bound (22) gets one full cold solve; only if that fails too is the entry relaxed. No entry
 is marked relaxed while (22) might still have a solution the capped attempt missed.
+
+Two measured shortcuts keep that logic and its results (docs/benchmarks.md, "Lookup tables"):
+(27) is solved cold, from the default guess, and warm-started from the last relaxed entry only
+if that fails: from the neighbour's relaxed optimum fatrop needed about 54 iterations, cold
+about 25, to the same optimum (final errors equal to 1e-12). And after an entry proven relaxed
+by the bound, (27) comes first: where its error exceeds the bound again the capped attempt at
+(22), which would spend its 25 iterations failing, is skipped.
 """
 
 from __future__ import annotations
@@ -95,17 +102,33 @@ def load(path: Path, params: ModelParams) -> AmplitudeTable:
     return load_table(path, params_hash(params))
 
 
+def _solve_relaxed(relaxed_problem: TransitionProblem, start: np.ndarray,
+                   warm_relaxed: WarmStart | None) -> TransitionSolution:
+    """Return (27) solved cold, or warm-started from the last relaxed entry if cold fails."""
+    solution = relaxed_problem.solve(start)
+    if not solution.success and warm_relaxed is not None:
+        solution = relaxed_problem.solve(start, warm_start=warm_relaxed)
+    return solution
+
+
 def _solve_entry(exact_problem: TransitionProblem, relaxed_problem: TransitionProblem,
                  start: np.ndarray, warm_exact: WarmStart | None,
-                 warm_relaxed: WarmStart | None, bound: float, quick_iterations: int
-                 ) -> tuple[TransitionSolution | None, bool, str]:
-    """Return (solution, relaxed, why none) for one grid entry, by the route of the module."""
+                 warm_relaxed: WarmStart | None, bound: float, quick_iterations: int,
+                 relaxed_first: bool = False) -> tuple[TransitionSolution | None, bool, str]:
+    """Return (solution, relaxed, why none) for one grid entry, by the route of the module.
+
+    relaxed_first (the previous entry was proven relaxed) solves (27) before the capped (22).
+    """
+    relaxed_solution: TransitionSolution | None = None
+    if relaxed_first:
+        relaxed_solution = _solve_relaxed(relaxed_problem, start, warm_relaxed)
+        if relaxed_solution.success and weighted_error(relaxed_solution.final_error) > bound:
+            return relaxed_solution, True, ''
     quick = exact_problem.solve(start, warm_start=warm_exact, max_iter=quick_iterations)
     if quick.success:
         return quick, False, ''
-    relaxed_solution = relaxed_problem.solve(start, warm_start=warm_relaxed)
-    if not relaxed_solution.success and warm_relaxed is not None:
-        relaxed_solution = relaxed_problem.solve(start)
+    if relaxed_solution is None:
+        relaxed_solution = _solve_relaxed(relaxed_problem, start, warm_relaxed)
     if relaxed_solution.success and weighted_error(relaxed_solution.final_error) > bound:
         return relaxed_solution, True, ''
     full = exact_problem.solve(start)
@@ -132,8 +155,14 @@ class _ProblemOptions(TypedDict):
 
 def build(params: ModelParams, amplitude_rad: float, *,
           grid: DeviationGrid | None = None, settings: BuildSettings | None = None,
-          progress: Callable[[int, int], None] | None = None) -> AmplitudeTable:
-    """Build one amplitude's table; raise TableBuildError naming any entry that fails."""
+          progress: Callable[[int, int], None] | None = None,
+          compiled: bool = True) -> AmplitudeTable:
+    """Build one amplitude's table; raise TableBuildError naming any entry that fails.
+
+    compiled solves with the RK4 stage compiled to C from the disk cache of
+    `sbj_model.compiled_code` (about five times faster; same solutions within solver
+    tolerance); False is the SX build, the route before the cache (`--uncompiled`).
+    """
     grid = grid or DeviationGrid.uniform()
     settings = settings or BuildSettings()
     started = time.perf_counter()
@@ -141,8 +170,10 @@ def build(params: ModelParams, amplitude_rad: float, *,
         'n_intervals': settings.n_intervals, 'substeps': settings.substeps,
         'solver': settings.solver, 'acceleration_reserve': settings.acceleration_reserve,
         'stroke_reserve': settings.stroke_reserve}
-    exact_problem = transition_problem(params, amplitude_rad, relaxed=False, **options)
-    relaxed_problem = transition_problem(params, amplitude_rad, relaxed=True, **options)
+    exact_problem = transition_problem(params, amplitude_rad, relaxed=False,
+                                       compiled=compiled, **options)
+    relaxed_problem = transition_problem(params, amplitude_rad, relaxed=True,
+                                         compiled=compiled, **options)
     constants = juggling_constants(params, amplitude_rad)
     nominal = exact_problem.solve(constants.state_after_left_strike)
     if not nominal.success:
@@ -166,6 +197,7 @@ def build(params: ModelParams, amplitude_rad: float, *,
     order = [(a, b if a % 2 == 0 else nb - 1 - b) for a in range(na) for b in range(nb)]
     warm_exact = nominal.warm_start
     warm_relaxed = None
+    previous_proven_relaxed = False
     for done, (a, b) in enumerate(order, start=1):
         impact_state = constants.impact_state_left + np.array(
             [grid.delta_phi[a], grid.delta_phi_dot[b], 0.0, 0.0])
@@ -173,8 +205,10 @@ def build(params: ModelParams, amplitude_rad: float, *,
         entry_started = time.perf_counter()
         chosen, is_relaxed, why = _solve_entry(
             exact_problem, relaxed_problem, start, warm_exact, warm_relaxed, bound,
-            settings.quick_iterations)
+            settings.quick_iterations, relaxed_first=previous_proven_relaxed)
         elapsed = time.perf_counter() - entry_started
+        previous_proven_relaxed = (chosen is not None and is_relaxed
+                                   and weighted_error(chosen.final_error) > bound)
         if chosen is None:
             failures.append(f'({a}, {b}): {why}')
         else:
