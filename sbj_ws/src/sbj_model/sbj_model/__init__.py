@@ -40,7 +40,9 @@ from sbj_model.model import (
     mirror_state,
     paddle_kinematics,
     phi_ddot,
+    pivot_inertia,
     simulate_piecewise_constant,
+    torque_dynamics,
 )
 from sbj_model.ocp import (
     DEFAULT_INTERVALS,
@@ -113,6 +115,7 @@ __all__ = [
     'params_from_mapping',
     'params_hash',
     'phi_ddot',
+    'pivot_inertia',
     'planning_acceleration_limit',
     'save_params',
     'scaled',
@@ -122,5 +125,6 @@ __all__ = [
     'state_before_strike',
     'striking_acceleration',
     'striking_motion',
+    'torque_dynamics',
     'transition_problem',
 ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+import functools
 import math
 
 import numpy as np
@@ -102,6 +103,24 @@ def _noisy_counts(
     return quantizer.to_counts(value + noise)
 
 
+def _noisy_counts_array(
+    quantizer: Quantizer,
+    values: npt.ArrayLike,
+    noise_std_counts: float,
+    rng: np.random.Generator | None,
+) -> IntArray:
+    """Return the counts read at each value, noise added (the vector form of _noisy_counts)."""
+    x = np.asarray(values, dtype=np.float64)
+    if noise_std_counts != 0.0:
+        if rng is None:
+            raise EncoderError(
+                f'noise_std_counts={noise_std_counts} needs a random generator: pass '
+                'rng=np.random.default_rng(seed)'
+            )
+        x = x + rng.normal(0.0, noise_std_counts, size=x.shape) * quantizer.resolution
+    return quantizer.to_counts_array(x)
+
+
 def _check_model(counts_name: str, counts: int, noise_std_counts: float) -> None:
     if isinstance(counts, bool) or not isinstance(counts, int) or counts <= 0:
         raise EncoderError(f'{counts_name}={counts!r} must be a positive integer')
@@ -148,6 +167,12 @@ class EncoderModel:
         """Return the counts read at the angle [rad], with the model's noise added."""
         return _noisy_counts(self.quantizer, phi, self.noise_std_counts, rng)
 
+    def measure_many(
+        self, phi: npt.ArrayLike, rng: np.random.Generator | None = None
+    ) -> IntArray:
+        """Return the counts read at each angle [rad] (the vector form of measure)."""
+        return _noisy_counts_array(self.quantizer, phi, self.noise_std_counts, rng)
+
 
 @dataclass(frozen=True)
 class LinearEncoderModel:
@@ -183,6 +208,10 @@ class LinearEncoderModel:
     def measure(self, z: float, rng: np.random.Generator | None = None) -> int:
         """Return the counts read at the position [m], with the model's noise added."""
         return _noisy_counts(self.quantizer, z, self.noise_std_counts, rng)
+
+    def measure_many(self, z: npt.ArrayLike, rng: np.random.Generator | None = None) -> IntArray:
+        """Return the counts read at each position [m] (the vector form of measure)."""
+        return _noisy_counts_array(self.quantizer, z, self.noise_std_counts, rng)
 
 
 class VelocityEstimator:
@@ -227,6 +256,10 @@ class VelocityEstimator:
         self._t: deque[float] = deque(maxlen=window)
         self._x: deque[float] = deque(maxlen=window)
         self._velocity = 0.0
+        # Set by a block of update_many: the held window is spaced evenly by grid[0] and ends
+        # at grid[1]; x_tail holds its last window - 1 positions. Any other sample clears it.
+        self._grid: tuple[float, float] | None = None
+        self._x_tail: FloatArray = np.zeros(0)
 
     @property
     def velocity(self) -> float:
@@ -243,6 +276,7 @@ class VelocityEstimator:
         self._t.clear()
         self._x.clear()
         self._velocity = 0.0
+        self._grid = None
 
     def update(self, t: float, x: float) -> float:
         """Add a sample (time [s], position) and return the velocity estimate at t.
@@ -263,10 +297,109 @@ class VelocityEstimator:
                 )
             if self.max_gap_s is not None and t - last > self.max_gap_s:
                 self.reset()
+        self._grid = None
         self._t.append(t)
         self._x.append(x)
         self._velocity = self._fit()
         return self._velocity
+
+    def update_many(
+        self, t: npt.ArrayLike, x: npt.ArrayLike, *, period_s: float | None = None
+    ) -> FloatArray:
+        """Add samples in time order; return the velocity estimate at each (update's vector form).
+
+        With period_s [s], samples spaced evenly by it are evaluated as a block: the fit of a
+        full window of evenly spaced samples is linear in the positions, a fixed FIR filter
+        whose taps are read off the fit itself (one probe per tap), so it is the same
+        estimator and agrees with `update` to rounding (about 1e-13 of the velocity). Samples
+        while the window fills, samples not spaced by period_s (within a millionth of it; a
+        gap, a jitter) and every sample without period_s go through `update` one by one.
+
+        Raises:
+            EncoderError: a time or position is not finite, or period_s is not positive.
+            NonIncreasingTimeError: the times are not increasing.
+
+        """
+        tq = np.asarray(t, dtype=np.float64).reshape(-1)
+        xq = np.asarray(x, dtype=np.float64).reshape(-1)
+        if tq.shape != xq.shape:
+            raise EncoderError(f'{tq.size} times for {xq.size} positions; give one time per '
+                               'position')
+        first = tq.size  # the samples before `first` go through update
+        if period_s is not None:
+            if not (math.isfinite(period_s) and period_s > 0.0):
+                raise EncoderError(f'period_s={period_s!r} must be positive and finite, or None')
+            first = min(tq.size, max(0, self.window - 1 - len(self._t)))
+            if first == 0 and self._block_fits(tq, xq, period_s):  # the common case
+                return self._filter_block(tq, xq, period_s)
+        out = np.empty(tq.size)
+        update = self.update
+        for i in range(first):
+            out[i] = update(float(tq[i]), float(xq[i]))
+        if first < tq.size:
+            assert period_s is not None
+            tb, xb = tq[first:], xq[first:]
+            if self._block_fits(tb, xb, period_s):
+                out[first:] = self._filter_block(tb, xb, period_s)
+            else:
+                for i in range(first, tq.size):
+                    out[i] = update(float(tq[i]), float(xq[i]))
+        return out
+
+    def _block_fits(self, t: FloatArray, x: FloatArray, period_s: float) -> bool:
+        """Return whether the filter may take the block: evenly spaced, finite positions."""
+        # A sum is not finite when a value is not (or, harmlessly, when it overflows).
+        return self._evenly_spaced(t, period_s) and math.isfinite(x.sum())
+
+    def _evenly_spaced(self, t: FloatArray, period_s: float) -> bool:
+        """Return whether the window before t and t itself are spaced by period_s, no reset."""
+        held = len(self._t)
+        if held < self.window - 1:
+            return False  # a gap restarted the window while it was filling
+        if self.max_gap_s is not None and period_s > self.max_gap_s:
+            return False  # every sample would restart the window
+        tolerance = 1e-6 * period_s
+        grid = self._grid
+        if grid is not None and grid[0] == period_s:  # the window is known even: check t only
+            if t.size > 32:
+                return (abs(float(t[0]) - grid[1] - period_s) <= tolerance
+                        and float(np.abs(np.diff(t) - period_s).max()) <= tolerance)
+            previous = grid[1]
+            for time_s in t.tolist():  # a few samples: cheaper in Python than through numpy
+                if abs(time_s - previous - period_s) > tolerance:
+                    return False
+                previous = time_s
+            return True
+        history = np.fromiter(self._t, dtype=np.float64, count=held)[held - (self.window - 1):]
+        steps = np.diff(np.concatenate((history, t)))
+        return float(np.abs(steps - period_s).max()) <= tolerance
+
+    def fir_taps(self, period_s: float) -> FloatArray:
+        """Return the weights w of the full-window fit at even spacing: v = sum_i w_i x_i.
+
+        Read off the fit itself (one probe per tap) and kept for every estimator of the same
+        window, order and period; the first call costs window^2 updates.
+        """
+        return _fir_taps(self.window, self.order, float(period_s))
+
+    def _filter_block(self, t: FloatArray, x: FloatArray, period_s: float) -> FloatArray:
+        """Return the estimates at evenly spaced samples after a full window; keep the state."""
+        window = self.window
+        if self._grid is not None and self._grid[0] == period_s:
+            tail = self._x_tail
+        else:
+            held = len(self._x)
+            tail = np.fromiter(self._x, dtype=np.float64, count=held)[held - (window - 1):]
+        values = np.concatenate((tail, x))
+        # sum_i w_i x_i over each window (the taps sum to zero: the fit's x - x_new form
+        # differs by rounding only).
+        velocities: FloatArray = np.correlate(values, self.fir_taps(period_s), mode='valid')
+        self._t.extend(t[-window:].tolist())
+        self._x.extend(x[-window:].tolist())
+        self._x_tail = values[-(window - 1):]
+        self._grid = (period_s, float(t[-1]))
+        self._velocity = float(velocities[-1])
+        return velocities
 
     def _fit(self) -> float:
         n = len(self._t)
@@ -294,3 +427,15 @@ class VelocityEstimator:
             det1 = n * (b1 * s4 - s3 * b2) - b0 * (s1 * s4 - s3 * s2) + s2 * (s1 * b2 - b1 * s2)
             slope = det1 / det
         return slope * inv_span
+
+
+@functools.lru_cache(maxsize=32)
+def _fir_taps(window: int, order: int, period_s: float) -> FloatArray:
+    taps = np.zeros(window)
+    for i in range(window):
+        probe = VelocityEstimator(window, order, max_gap_s=None)
+        for k in range(window):
+            probe.update(k * period_s, 1.0 if k == i else 0.0)
+        taps[i] = probe.velocity
+    taps.setflags(write=False)  # shared by every estimator of this window, order and period
+    return taps

@@ -187,6 +187,35 @@ def energy_function(params: ModelParams) -> ca.Function:
                        ['kinetic', 'potential'])
 
 
+@functools.lru_cache(maxsize=64)
+def pivot_inertia(params: ModelParams) -> ca.Function:
+    """Return M(phi, z_p) [kg m^2]: the generalised inertia of phi, 2 E_kin at phi' = 1, z_p' = 0.
+
+    The kinetic energy is a quadratic form in (phi', z_p'), so M is its phi'-phi' entry, the
+    coefficient of phi'' in Lagrange's equation (3): a torque tau on phi adds tau / M to phi''.
+    """
+    phi = ca.SX.sym('phi')
+    z_p = ca.SX.sym('z_p')
+    kinetic, _ = energy_function(params)(ca.vertcat(phi, 1.0, z_p, 0.0))
+    return ca.Function('sbj_pivot_inertia', [phi, z_p], [2.0 * kinetic], ['phi', 'z_p'], ['M'])
+
+
+@functools.lru_cache(maxsize=64)
+def torque_dynamics(params: ModelParams) -> ca.Function:
+    """Return f_s with a pivot torque: (s[4], u, tau [N m]) -> f_s(s, u) + [0, tau / M, 0, 0].
+
+    The model's input for a disturbance torque (the simulator's torque noise); with tau = 0 it
+    is `dynamics` exactly.
+    """
+    s = ca.SX.sym('s', STATE_SIZE)
+    u = ca.SX.sym('u')
+    tau = ca.SX.sym('tau')
+    inertia = pivot_inertia(params)(s[0], s[2])
+    s_dot = dynamics(params)(s, u) + ca.vertcat(0.0, tau / inertia, 0.0, 0.0)
+    return ca.Function('sbj_torque_dynamics', [s, u, tau], [s_dot], ['s', 'u', 'tau'],
+                       ['s_dot'])
+
+
 def energies(params: ModelParams, s: ArrayLike) -> tuple[float, float]:
     """Return (kinetic, potential) energy [J] of the three bodies in state s."""
     kinetic, potential = energy_function(params)(np.asarray(s, dtype=float))

@@ -25,6 +25,7 @@ from __future__ import annotations
 from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -324,6 +325,24 @@ class TrajectoryBuffer:
         """Return the setpoint at the absolute time [s], or None where no trajectory covers it."""
         trajectory = self._serving(t_abs)
         return None if trajectory is None else trajectory.sample(t_abs)
+
+    def sample_many(self, times: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Return positions [m], velocities [m/s], accelerations [m/s^2] at absolute times [s].
+
+        The vector form of `sample` (equal to it to rounding): NaN where no trajectory covers
+        a time, as None there; an offline tool, for the simulator's chunks of steps.
+        """
+        tq = np.asarray(times, dtype=np.float64)
+        z, dz, ddz = (np.full(tq.shape, np.nan) for _ in range(3))
+        pieces = self._pieces
+        for j, piece in enumerate(pieces):
+            until = pieces[j + 1].valid_from_s if j + 1 < len(pieces) else math.inf
+            trajectory = piece.trajectory
+            # False for NaN: an unknown time has no setpoint.
+            served = (tq >= piece.valid_from_s) & (tq < until) & (tq <= trajectory.end_time_s)
+            if served.any():
+                z[served], dz[served], ddz[served] = trajectory.sample_many(tq[served])
+        return z, dz, ddz
 
     def covers(self, t_abs: float) -> bool:
         """Return whether a trajectory provides a setpoint at the absolute time [s]."""

@@ -178,3 +178,89 @@ def test_non_increasing_time_and_non_finite_samples_raise() -> None:
     assert estimator.velocity == 0.0 and not estimator.ready
     estimator.update(0.5, 0.0)
     assert issubclass(NonIncreasingTimeError, ValueError)
+
+
+@pytest.mark.parametrize('model', [EncoderModel(2**16, noise_std_counts=3.0),
+                                   LinearEncoderModel(1_000_000, noise_std_counts=0.5),
+                                   EncoderModel(2**12)])
+def test_measure_many_is_measure_at_every_value(model: EncoderModel | LinearEncoderModel
+                                                ) -> None:
+    values = np.linspace(-0.4, 0.4, 500)
+    rng = np.random.default_rng(8)
+    scalar = [model.measure(float(x), rng) for x in values]
+    vector = model.measure_many(values, np.random.default_rng(8))
+    assert vector.dtype == np.int64
+    assert vector.tolist() == scalar
+
+
+def test_measure_many_with_noise_needs_a_generator() -> None:
+    with pytest.raises(EncoderError, match='needs a random generator'):
+        EncoderModel(noise_std_counts=1.0).measure_many([0.0, 0.1])
+    with pytest.raises(EncoderError, match='must be finite'):
+        ENCODER.measure_many([0.0, math.inf])
+
+
+def _swing(period: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    t = 5.0 + np.arange(n) * period
+    return t, np.sin(3.0 * t) + 1e-4 * np.random.default_rng(9).normal(size=n)
+
+
+@pytest.mark.parametrize(('window', 'order'), [(40, 2), (10, 2), (5, 1)])
+def test_update_many_is_update_sample_by_sample(window: int, order: int) -> None:
+    period = 2e-3
+    t, x = _swing(period, 300)
+    reference = VelocityEstimator(window, order, max_gap_s=None)
+    expected = np.array([reference.update(ti, xi) for ti, xi in zip(t, x, strict=True)])
+    block = VelocityEstimator(window, order, max_gap_s=None)
+    # Blocks of one sample, blocks inside the filling window and blocks across it.
+    spans = ((0, 1), (1, 3), (3, 17), (17, 18), (18, 120), (120, 300))
+    got = np.concatenate([block.update_many(t[a:b], x[a:b], period_s=period) for a, b in spans])
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-10)
+    # Its state is that of the sample-by-sample estimator: both go on alike.
+    assert block.ready and block.velocity == got[-1]
+    assert block.update(t[-1] + period, x[-1]) == pytest.approx(
+        reference.update(t[-1] + period, x[-1]), abs=1e-10)
+    # Without a period every sample goes through update: the same numbers exactly.
+    exact = VelocityEstimator(window, order, max_gap_s=None)
+    np.testing.assert_array_equal(exact.update_many(t, x), expected)
+
+
+def test_update_many_takes_uneven_samples_and_gaps_one_by_one() -> None:
+    t, x = _swing(1e-3, 200)
+    uneven = np.delete(t, [60, 61, 130]), np.delete(x, [60, 61, 130])  # dropped samples
+    reference = VelocityEstimator(20, 2, max_gap_s=None)
+    expected = [reference.update(ti, xi) for ti, xi in zip(*uneven, strict=True)]
+    block = VelocityEstimator(20, 2, max_gap_s=None)
+    got = block.update_many(*uneven, period_s=1e-3)
+    np.testing.assert_array_equal(got, expected)  # the fit of the actual times
+    # After an even block, a short and a long block each with a sample dropped (both checks).
+    reference = VelocityEstimator(20, 2, max_gap_s=None)
+    expected = [reference.update(ti, xi) for ti, xi in zip(*uneven, strict=True)]
+    block = VelocityEstimator(20, 2, max_gap_s=None)
+    spans = ((0, 50), (50, 70), (70, 120), (120, uneven[0].size))  # drops at 60, 61 and 130
+    got = np.concatenate([block.update_many(uneven[0][a:b], uneven[1][a:b], period_s=1e-3)
+                          for a, b in spans])
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(got[50:70], expected[50:70])  # through update, exactly
+    np.testing.assert_array_equal(got[120:], expected[120:])
+    # A gap beyond max_gap_s restarts the window, as in update.
+    gapped = np.concatenate([t[:50], t[50:] + 1.0])
+    with_gaps = VelocityEstimator(20, 2, max_gap_s=0.05)
+    by_one = VelocityEstimator(20, 2, max_gap_s=0.05)
+    expected = [by_one.update(ti, xi) for ti, xi in zip(gapped, x, strict=True)]
+    np.testing.assert_allclose(with_gaps.update_many(gapped, x, period_s=1e-3), expected,
+                               rtol=0, atol=1e-10)
+    assert expected[50] == 0.0  # the lone sample after the gap
+
+
+def test_update_many_rejects_bad_input() -> None:
+    estimator = VelocityEstimator(5, 1)
+    with pytest.raises(EncoderError, match='3 times for 2 positions'):
+        estimator.update_many([0.0, 1e-3, 2e-3], [0.0, 0.0])
+    with pytest.raises(EncoderError, match='period_s'):
+        estimator.update_many([0.0], [0.0], period_s=0.0)
+    with pytest.raises(NonIncreasingTimeError):
+        estimator.update_many([0.0, 1e-3, 1e-3], [0.0, 0.0, 0.0], period_s=1e-3)
+    with pytest.raises(EncoderError, match='not finite'):
+        VelocityEstimator(3, 1).update_many(np.arange(8) * 1e-3, [0.0] * 7 + [math.nan],
+                                            period_s=1e-3)

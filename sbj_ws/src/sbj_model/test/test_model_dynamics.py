@@ -235,3 +235,38 @@ def test_piecewise_simulation_matches_the_rk4_step_on_a_fine_grid() -> None:
     for u in controls:
         s = np.asarray(step(s, u)).ravel()
     assert_allclose(accurate[-1], s, atol=1e-10)
+
+
+def test_pivot_torque_enters_through_the_generalised_inertia() -> None:
+    """Check tau / M(phi, z_p) against finite differences of the model's energies."""
+    params = NOMINAL
+    energy = sm.energy_function(params)
+    inertia = sm.pivot_inertia(params)
+    f = sm.torque_dynamics(params)
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        phi, phi_dot = rng.uniform(-0.6, 0.6), rng.uniform(-2.0, 2.0)
+        z, z_dot = rng.uniform(0.0, 0.18), rng.uniform(-1.0, 1.0)
+        # M is the phi'-phi' entry of the quadratic form E_kin: d2 E_kin / d phi'^2.
+        h = 1e-3
+        kinetic = [float(energy([phi, phi_dot + k * h, z, z_dot])[0]) for k in (-1, 0, 1)]
+        second = (kinetic[0] - 2.0 * kinetic[1] + kinetic[2]) / h**2
+        assert float(inertia(phi, z)) == pytest.approx(second, rel=1e-6)
+        # The torque's power: with z_p' = 0 the paddle does no work, so along the dynamics
+        # dE/dt = (tau - c_d phi') phi' for any u and tau (a directional difference of E).
+        u, tau = rng.uniform(-20.0, 20.0), rng.uniform(-5.0, 5.0)
+        s = np.array([phi, phi_dot, z, 0.0])
+        s_dot = np.asarray(f(s, u, tau)).ravel()
+        eps = 1e-6
+
+        def total(x: np.ndarray) -> float:
+            kin, pot = energy(x)
+            return float(kin) + float(pot)
+
+        power = (total(s + eps * s_dot) - total(s - eps * s_dot)) / (2.0 * eps)
+        assert power == pytest.approx((tau - params.c_d * phi_dot) * phi_dot, rel=1e-6,
+                                      abs=1e-8)
+        # And the identity itself against the model without torque; tau = 0 is the model.
+        without = np.asarray(sm.dynamics(params)(s, u)).ravel()
+        assert s_dot[1] - without[1] == pytest.approx(tau / float(inertia(phi, z)), rel=1e-12)
+        assert np.array_equal(np.asarray(f(s, u, 0.0)).ravel(), without)

@@ -238,3 +238,29 @@ def test_buffer_rejects_a_trajectory_that_begins_before_now() -> None:
         buffer.accept(segment(0.0, 1.0, 0.0, 0.1), now_s=0.001)
     buffer.accept(segment(0.001, 1.0, 0.0, 0.1), now_s=0.001)
     assert buffer.covers(0.001)
+
+
+def test_buffer_sample_many_is_sample_at_every_time() -> None:
+    buffer = TrajectoryBuffer()
+    rng = np.random.default_rng(5)
+    # Overlapping, replacing and gapped pieces; NaN where `sample` says None.
+    for begin, length in ((0.0, 1.0), (0.5, 0.7), (1.5, 0.4), (1.6, 0.2), (2.5, 0.3)):
+        t = np.linspace(0.0, length, 9)
+        buffer.accept(PaddleTrajectory(begin, t, rng.uniform(0.05, 0.15, 9),
+                                       rng.uniform(-0.5, 0.5, 9)), 0.0)
+    times = np.append(np.arange(-0.1, 3.0, 1e-3), math.nan)
+    z, dz, ddz = buffer.sample_many(times)
+    assert z.shape == dz.shape == ddz.shape == times.shape
+    uncovered = 0
+    for i, t_abs in enumerate(times.tolist()):
+        expected = buffer.sample(t_abs)
+        if expected is None:
+            uncovered += 1
+            assert math.isnan(z[i]) and math.isnan(dz[i]) and math.isnan(ddz[i]), t_abs
+        else:
+            assert z[i] == pytest.approx(expected.position, abs=1e-15)
+            assert dz[i] == pytest.approx(expected.velocity, abs=1e-13)
+            assert ddz[i] == pytest.approx(expected.acceleration, abs=1e-10)
+    assert uncovered > 100  # before 0, the gaps 1.2-1.5 and 2.0-2.5, after 2.8, and NaN
+    empty = TrajectoryBuffer().sample_many([0.0, 1.0])
+    assert all(np.all(np.isnan(values)) for values in empty)

@@ -1,4 +1,4 @@
-"""The simulated plant: integrator, limiter, pivot torque, pushes, sensors and the ball."""
+"""The simulated plant: integrator, limiter, torque noise, pushes, sensors and the ball."""
 
 from __future__ import annotations
 
@@ -20,29 +20,24 @@ from sbj_model import (
     paddle_kinematics,
     scaled,
 )
-from sbj_model.encoder import EncoderModel, VelocityEstimator
 from sbj_model.limits import LimitReason
 from sbj_model.trajectory import PaddleTrajectory, TrajectoryBuffer
 from sbj_sim.ball import ImpactEvent, paddle_pose
 from sbj_sim.plant import (
-    BlockVelocityEstimator,
     Plant,
     PlantConfig,
     PlantConfigError,
+    PlantInputError,
     PlantTimeError,
     SampleBlock,
     SensorConfig,
     ServoModel,
-    SwingUpConfig,
-    SwingUpStatus,
-    measure_many,
     nominal_paddle_trajectory,
     parse_scale,
-    pendulum_step,
-    pivot_inertia,
     plant_params,
-    torque_dynamics,
+    reason_counts,
 )
+from sbj_sim.plant_integrator import pendulum_step
 
 DEG = math.pi / 180.0
 
@@ -119,39 +114,6 @@ def test_jit_gives_the_same_states(params, nominal):
     assert_array_equal(a.advance(1.0).states, b.advance(1.0).states)
 
 
-def test_pivot_torque_enters_through_the_generalised_inertia(params):
-    """Check tau / M(phi, z_p) against finite differences of the model's energies."""
-    energy = energy_function(params)
-    inertia = pivot_inertia(params)
-    f = torque_dynamics(params)
-    rng = np.random.default_rng(2)
-    for _ in range(10):
-        phi, phi_dot = rng.uniform(-0.6, 0.6), rng.uniform(-2.0, 2.0)
-        z, z_dot = rng.uniform(0.0, 0.18), rng.uniform(-1.0, 1.0)
-        # M is the phi'-phi' entry of the quadratic form E_kin: d2 E_kin / d phi'^2.
-        h = 1e-3
-        kinetic = [float(energy([phi, phi_dot + k * h, z, z_dot])[0]) for k in (-1, 0, 1)]
-        second = (kinetic[0] - 2.0 * kinetic[1] + kinetic[2]) / h**2
-        assert float(inertia(phi, z)) == pytest.approx(second, rel=1e-6)
-        # The torque's power: with z_p' = 0 the paddle does no work, so along the dynamics
-        # dE/dt = (tau - c_d phi') phi' for any u and tau (a directional difference of E).
-        u, tau = rng.uniform(-20.0, 20.0), rng.uniform(-5.0, 5.0)
-        s = np.array([phi, phi_dot, z, 0.0])
-        s_dot = np.asarray(f(s, u, tau)).ravel()
-        eps = 1e-6
-
-        def total(x):
-            kin, pot = energy(x)
-            return float(kin) + float(pot)
-
-        power = (total(s + eps * s_dot) - total(s - eps * s_dot)) / (2.0 * eps)
-        assert power == pytest.approx((tau - params.c_d * phi_dot) * phi_dot, rel=1e-6,
-                                      abs=1e-8)
-        # And the identity itself against the model without torque.
-        without = np.asarray(dynamics(params)(s, u)).ravel()
-        assert s_dot[1] - without[1] == pytest.approx(tau / float(inertia(phi, z)), rel=1e-12)
-
-
 # ---- advancing
 
 
@@ -173,7 +135,7 @@ def _run_in_spans(plant, spans):
     return SampleBlock.concatenate(blocks)
 
 
-@pytest.mark.parametrize('scenario', ['juggling', 'swing_up'])
+@pytest.mark.parametrize('scenario', ['juggling', 'held'])
 def test_chunking_does_not_change_the_result(params, nominal, scenario):
     sensors = SensorConfig(angle_noise_deg=0.01, paddle_noise_m=1e-6)
 
@@ -183,9 +145,8 @@ def test_chunking_does_not_change_the_result(params, nominal, scenario):
         if scenario == 'juggling':
             plant = _juggling_plant(params, nominal, config, 3)
             plant.launch_ball(0.0, 1, nominal.constants.amplitude)
-        else:
+        else:  # the paddle held still, the pendulum swung by the torque noise and pushes
             plant = Plant(params, config, initial_state=[1.0 * DEG, 0.0, 0.1, 0.0])
-            plant.start_swing_up(20.0 * DEG)
         plant.push(0.5 * DEG, -3.0 * DEG, at=0.4003)
         plant.push(-0.2 * DEG, 1.0 * DEG, at=1.25)
         return plant
@@ -208,8 +169,31 @@ def test_chunking_does_not_change_the_result(params, nominal, scenario):
         assert len(one.impacts) == 3
 
 
+def test_torque_noise_is_drawn_per_step_and_swings_the_pendulum(params):
+    still = Plant(params, initial_state=[0.0, 0.0, params.z_p_impact, 0.0])
+    block = still.advance(2.0)
+    assert np.all(block.torque == 0.0)
+    assert np.all(block.states[:, :2] == 0.0)  # hanging at rest, it stays there exactly
+    noisy = Plant(params, PlantConfig(torque_noise_std=0.05, seed=3),
+                  initial_state=[0.0, 0.0, params.z_p_impact, 0.0])
+    block = noisy.advance(2.0)
+    assert block.torque.std() == pytest.approx(0.05, rel=0.1)
+    assert abs(block.torque.mean()) < 5.0 * 0.05 / math.sqrt(block.n_steps)
+    # Measured: 0.013 deg at most over the 2 s (0.05 N m on 1 ms steps, a random walk).
+    assert 0.005 * DEG < np.abs(block.states[:, 0]).max() < 0.05 * DEG
+    # The same seed draws the same torques; another seed others.
+    again = Plant(params, PlantConfig(torque_noise_std=0.05, seed=3),
+                  initial_state=[0.0, 0.0, params.z_p_impact, 0.0]).advance(2.0)
+    assert_array_equal(again.torque, block.torque)
+    other = Plant(params, PlantConfig(torque_noise_std=0.05, seed=4),
+                  initial_state=[0.0, 0.0, params.z_p_impact, 0.0]).advance(2.0)
+    assert not np.array_equal(other.torque, block.torque)
+
+
 def test_push_changes_the_state_by_exactly_the_given_amounts(params):
     plant = Plant(params, initial_state=[10.0 * DEG, 0.0, 0.1, 0.0])
+    with pytest.raises(PlantInputError, match='not finite'):
+        plant.push(math.nan, 0.0)
     plant.advance(0.3)
     before = plant.state
     plant.push(0.01, -0.2)
@@ -445,40 +429,6 @@ def test_uniform_scale_of_masses_inertias_and_damping_leaves_phi_ddot(params, no
     assert np.abs(uneven.states[:, 0] - first.states[:, 0]).max() > 1e-3
 
 
-# ---- the pivot swing-up
-
-
-def test_swing_up_reaches_20_deg_from_1_deg(params):
-    plant = Plant(params, PlantConfig(chunk_steps=500),
-                  initial_state=[1.0 * DEG, 0.0, params.z_p_impact, 0.0])
-    plant.start_swing_up(20.0 * DEG, SwingUpConfig(torque_limit=3.0))
-    blocks = []
-    while plant.swing_up_status is SwingUpStatus.ACTIVE and plant.t < 10.0:
-        blocks.append(plant.advance(plant.t + 0.5))
-    assert plant.swing_up_status is SwingUpStatus.DONE
-    end = plant.swing_up_end_time
-    # Measured: done at 2.76 s with 3 N m (7.5 s with 1 N m, 1.8 s with 5 N m).
-    assert end is not None and end < 3.5
-    blocks.append(plant.advance(plant.t + 1.0))
-    block = SampleBlock.concatenate(blocks)
-    assert np.abs(block.torque).max() == pytest.approx(3.0)
-    assert np.all(block.torque[block.t > end + plant.dt] == 0.0)
-    # It turns off within 10 ms after a peak: that peak is the amplitude reached.
-    near = np.abs(block.t - end) < 0.05
-    peak = np.abs(block.states[near, 0]).max() / DEG
-    assert peak == pytest.approx(20.0, abs=0.5)
-    assert peak == pytest.approx(20.0, abs=0.02)  # measured 19.994 deg
-    assert plant.summary().swing_up is SwingUpStatus.DONE
-
-
-def test_swing_up_rejects_bad_amplitudes(params):
-    plant = Plant(params)
-    with pytest.raises(PlantConfigError, match=r'must lie in \(0, 90\) deg'):
-        plant.start_swing_up(math.radians(95.0))
-    with pytest.raises(PlantConfigError, match='torque_limit'):
-        SwingUpConfig(torque_limit=0.0)
-
-
 # ---- sensors
 
 
@@ -504,6 +454,20 @@ def test_quantised_samples_are_within_half_a_count(params, nominal):
     assert np.abs(z_dot_error).max() < 0.06
 
 
+def test_exact_velocity_gives_the_vector_estimates(params, nominal):
+    """exact_velocity runs the estimators sample by sample: the same fit, to rounding."""
+    blocks = []
+    for exact in (False, True):
+        sensors = SensorConfig(angle_noise_deg=0.01, paddle_noise_m=1e-6, exact_velocity=exact)
+        plant = _juggling_plant(params, nominal, PlantConfig(sensors=sensors, seed=5), 2)
+        blocks.append(SampleBlock.concatenate([plant.advance(t) for t in (0.013, 0.4, 1.0)]))
+    vector, exact = (block.measurements for block in blocks)
+    assert_array_equal(vector.phi, exact.phi)
+    assert_array_equal(vector.z_p, exact.z_p)
+    assert_allclose(vector.phi_dot, exact.phi_dot, rtol=0, atol=1e-9)
+    assert_allclose(vector.z_p_dot, exact.z_p_dot, rtol=0, atol=1e-9)
+
+
 def test_noisy_samples_at_500_hz(params, nominal):
     sensors = SensorConfig(rate_hz=500.0, angle_noise_deg=0.01, paddle_noise_m=1e-6,
                            velocity_window=20)
@@ -521,25 +485,6 @@ def test_noisy_samples_at_500_hz(params, nominal):
     # Measured (window 20 at 500 Hz, 0.01 deg of noise): 0.79 deg/s RMS, 2.7 deg/s at most.
     assert np.sqrt(np.mean(phi_dot_error**2)) < 1.2
     assert np.abs(phi_dot_error).max() < 4.0
-
-
-def test_vector_sensor_forms_equal_the_per_sample_models():
-    encoder = EncoderModel(2**16, noise_std_counts=3.0)
-    values = np.linspace(-0.4, 0.4, 500)
-    rng = np.random.default_rng(8)
-    scalar = [encoder.counts_to_angle(encoder.measure(x, rng)) for x in values]
-    vector = measure_many(encoder.quantizer, encoder.noise_std_counts, values,
-                          np.random.default_rng(8))
-    assert_array_equal(vector, scalar)
-    period = 2e-3
-    t = np.arange(300) * period
-    x = np.sin(3.0 * t) + 1e-4 * np.random.default_rng(9).normal(size=t.size)
-    reference = VelocityEstimator(40, 2, max_gap_s=None)
-    expected_v = np.array([reference.update(ti, xi) for ti, xi in zip(t, x, strict=True)])
-    block = BlockVelocityEstimator(40, 2, period)
-    got = np.concatenate([block.update_many(t[a:b], x[a:b])
-                          for a, b in ((0, 1), (1, 17), (17, 120), (120, 300))])
-    assert_allclose(got, expected_v, rtol=0, atol=1e-10)
 
 
 # ---- the ball
@@ -589,8 +534,6 @@ def test_config_errors_say_what_to_do(params):
 
 def test_reasons_are_flag_values():
     # SampleBlock.reasons stores LimitReason values; the counts split combined flags.
-    from sbj_sim.plant import reason_counts
-
     both = (LimitReason.POSITION | LimitReason.ACCELERATION).value
     counts = reason_counts([0, both, LimitReason.STALE.value])
     assert counts == {'position': 1, 'velocity': 0, 'acceleration': 1, 'non_finite': 0,
