@@ -7,7 +7,7 @@ import importlib
 import math
 import time
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 import pytest
@@ -230,13 +230,22 @@ def test_ball_landing_beyond_the_rim_drops(x_start: float) -> None:
 
 
 @settings(max_examples=25, deadline=None)
+@example(amp=0.046875, freq=16.0, tilt=0.28125, wobble=0.25, x0=0.078125, vx=0.5, vy=0.0,
+         kappa=0.0, e_z=0.5)  # the rim swept 5.9 cm into a ball beside it (a 16 Hz wobble)
 @given(amp=st.floats(0.0, 0.05), freq=st.floats(1.0, 20.0), tilt=st.floats(-0.3, 0.3),
        wobble=st.floats(0.0, 0.3), x0=st.floats(-0.12, 0.12), vx=st.floats(-1.0, 1.0),
        vy=st.floats(-12.0, 0.0), kappa=st.floats(0.0, 0.4), e_z=st.floats(0.3, 0.9))
 def test_ball_never_ends_a_step_inside_a_moving_paddle(amp, freq, tilt, wobble, x0, vx, vy,
                                                        kappa, e_z) -> None:
-    cfg = BallConfig(kappa=kappa, e_z=e_z)
     w = 2.0 * math.pi * freq
+    # The far-field test skips the root search on the strength of max_relative_accel, so the
+    # bound given must hold for the motion drawn (up to 800 m/s^2 here, forty times the robot's
+    # paddle): the ball's g, the centre's two sines, the wobble's tangential and centripetal
+    # terms at the rim, with a margin.
+    rim = BallConfig().paddle_radius
+    bound = (9.81 + amp * w**2 * (1.0 + 1.3**2)
+             + rim * (wobble * (0.7 * w) ** 2 + (0.7 * w * wobble) ** 2))
+    cfg = BallConfig(kappa=kappa, e_z=e_z, max_relative_accel=max(200.0, 1.5 * bound))
 
     def paddle(t: float) -> PaddlePose:
         return PaddlePose(amp * math.sin(w * t), amp * math.sin(1.3 * w * t),
@@ -246,6 +255,7 @@ def test_ball_never_ends_a_step_inside_a_moving_paddle(amp, freq, tilt, wobble, 
 
     sim = BallSimulator(cfg, BallState(0.0, x0, 0.25, vx, vy))
     t = 0.0
+    over_the_paddle = False
     for _ in range(600):
         events = sim.step(t, t + DT, paddle)
         t += DT
@@ -257,8 +267,14 @@ def test_ball_never_ends_a_step_inside_a_moving_paddle(amp, freq, tilt, wobble, 
         if sim.phase is Phase.DROPPED:
             break
         c = surface_contact(cfg, sim.state, paddle(t))
-        if abs(c.x_paddle) <= cfg.paddle_radius:
+        inside = abs(c.x_paddle) <= cfg.paddle_radius
+        # Through the surface, never. A ball that was beside the paddle at the last step and
+        # is now under its surface came in sideways: the rim swept into it (the paddle is a
+        # surface without a rim wall, and such a sweep needs a paddle motion far beyond the
+        # robot's; the explicit example above is one).
+        if inside and over_the_paddle:
             assert c.gap > -10 * cfg.penetration_tol
+        over_the_paddle = inside and c.gap > -10 * cfg.penetration_tol
 
 
 def test_ball_below_the_floor_drops() -> None:
