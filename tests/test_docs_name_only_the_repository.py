@@ -32,7 +32,6 @@ PATTERN = re.compile('|'.join(OUTSIDE_PATHS + CITED_NOTES), re.IGNORECASE)
 #: Files other work is rewriting right now, which still cite the notes; each entry must go as
 #: soon as the file no longer matches (a test below fails on an entry that is out of date).
 PENDING = {
-    'sbj_ws/src/sbj_sim/sbj_sim/monte_carlo.py': 'model notes',
 }
 
 

@@ -12,7 +12,7 @@
   <exec_depend>sbj_model</exec_depend>
   <exec_depend>sbj_planner</exec_depend>
   <exec_depend>sbj_ros</exec_depend>
-  <test_depend>sbj_analysis</test_depend>
+  <exec_depend>sbj_analysis</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -87,8 +87,19 @@ def identify_bags(bags: Sequence[str | Path], *, seed_file: str | Path | None = 
         seed = sbj_model.load_params(seed_file)
     except sbj_model.ModelError as err:
         raise IdentificationError(f'the seed parameters cannot be loaded: {err}') from err
-    check = verify_combination_map(seed)
     segments, notes = load_segments(bags, max_rate_hz=max_rate_hz)
+    return identify_segments(segments, notes, seed, seed_file=seed_file, options=options)
+
+
+def identify_segments(segments: list[Segment], notes: list[str], seed: Any, *,
+                      seed_file: str | Path | None = None, options: FitOptions | None = None
+                      ) -> IdentificationOutcome:
+    """Fit held-paddle segments (from bags or in memory) and build the closest parameter set.
+
+    What `identify_bags` does once the segments are read; the in-process calibration calls it
+    with the samples it recorded.
+    """
+    check = verify_combination_map(seed)
     positions = sorted({round(s.z_p, 3) for s in segments})
     if len(positions) < 3:
         notes.append(f'only {len(positions)} paddle position(s) ({positions} m): the z-dependence '

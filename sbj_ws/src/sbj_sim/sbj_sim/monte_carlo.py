@@ -2,20 +2,22 @@
 
 The controller plans with the nominal parameters and their tables; the "true" robot it runs
 against has every varied parameter drawn uniformly within +-spread of its nominal value, each
-independently (scaling them all by one factor would leave phi'' unchanged, see the model
-notes). By default the varied parameters are the physical ones of the pendulum dynamics:
-l1, m1, lc1, I1, m2, d2, I2, m3, z0, I3 and c_d. Not varied by default: g (known), c (the
-four-bar ratio: a kinematic ratio of the linkage, which the tilt condition needs to 1 deg), the
-ball's restitution e_z (a property of the ball, not of the robot; +-10 % of 0.70 reaches
-0.63 and 0.77, near the 0.60 and 0.80 where no stable orbit is left), the paddle's geometry and
-the driver's limits. `--vary` takes any other selection, e.g. `--vary l1 m1 ... e_z`.
+independently (one common factor on every mass, inertia and the damping would leave phi''
+unchanged: the equation of motion is homogeneous in them). By default the varied parameters are
+the physical ones of the pendulum dynamics: l1, m1, lc1, I1, m2, d2, I2, m3, z0, I3 and c_d.
+Not varied by default: g (known), c (the four-bar ratio: a kinematic ratio of the linkage,
+which the tilt condition needs to 1 deg), the ball's restitution e_z (a property of the ball,
+not of the robot; +-10 % of 0.70 reaches 0.63 and 0.77, near the 0.60 and 0.80 where no stable
+orbit is left), the paddle's geometry and the driver's limits. `--vary` takes any other
+selection, e.g. `--vary l1 m1 ... e_z`.
 
 Run i draws its factors from SeedSequence(seed).spawn(runs)[i], so a run does not depend on
 how many runs the study has nor on where it runs; every feedback mode sees the same drawn
 robots (paired runs). Runs go to local processes (spawn) or to a Dask distributed cluster
 (`--scheduler tcp://HOST:PORT`, whose Client is a concurrent.futures executor); a worker loads
 the table once (a module-level cache keyed by path and content hash), so the table folder must
-be visible at the same path on every worker.
+be visible at the same path on every worker. `--calibrate`: each robot first calibrates itself
+and juggles with what it identified (sbj_sim.calibrated_study, docs/calibration.md).
 """
 
 from __future__ import annotations
@@ -100,8 +102,9 @@ CONNECT_TIMEOUT_S = 10.0
 _Z95 = 1.959963984540054
 #: One run at a time in a process: CasADi's solvers (the closed loop's approach plan) and the
 #: functions the lru caches share are not thread-safe. Two workers in one process
-#: (LocalCluster(processes=False)) raised solver errors in some runs without it.
-_RUN_LOCK = threading.Lock()
+#: (LocalCluster(processes=False)) raised solver errors in some runs without it. Re-entrant:
+#: a calibrated run (sbj_sim.calibrated_study) holds it over its calibration and its run.
+RUN_LOCK = threading.RLock()
 
 
 class MonteCarloError(Exception):
@@ -198,6 +201,8 @@ class RunOutcome:
     relaxed_entries_used: int | None = None
     paddle_clamps: int | None = None
     wall_s: float | None = None
+    #: --calibrate: the robot's calibration (sbj_sim.calibrated_study); None without it
+    calibration: dict[str, Any] | None = None
 
     @property
     def kept_up(self) -> bool:
@@ -246,7 +251,7 @@ def simulate_run(task: RunTask) -> RunOutcome:
     an infeasible plan, the plant's or the ball's errors) is an outcome with `error` set; any
     other exception is a bug and propagates.
     """
-    with _RUN_LOCK:
+    with RUN_LOCK:
         return _simulate_run(task)
 
 
@@ -609,12 +614,12 @@ def open_executor(jobs: int, scheduler: str | None) -> Iterator[tuple[Executor, 
         raise MonteCarloError('--scheduler needs dask.distributed (pip install distributed)'
                               ) from err
     try:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)  # type: ignore[no-untyped-call]  # distributed is untyped
     except (OSError, TimeoutError, ValueError, TypeError) as err:
         raise MonteCarloError(f'cannot connect to the Dask scheduler at {scheduler}: {err}'
                               ) from err
     try:
-        threads = client.nthreads()
+        threads = client.nthreads()  # type: ignore[no-untyped-call]
         if not threads:
             print(f'monte_carlo: the cluster at {scheduler} has no workers yet; the runs wait '
                   'for one', file=sys.stderr)
@@ -626,13 +631,13 @@ def open_executor(jobs: int, scheduler: str | None) -> Iterator[tuple[Executor, 
             print(f'monte_carlo: {description}: runs in one process take turns (CasADi is not '
                   'thread-safe); start workers with one thread each (dask worker --nthreads 1 '
                   '--nworkers N) to run them in parallel', file=sys.stderr)
-        executor = client.get_executor()
+        executor = client.get_executor()  # type: ignore[no-untyped-call]
         try:
             yield executor, description
         finally:
             executor.shutdown(wait=False)
     finally:
-        client.close()
+        client.close()  # type: ignore[no-untyped-call]
 
 
 def ensure_table(directory: Path, planning: ModelParams, amplitude_rad: float
@@ -698,6 +703,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                         help='integral action on the deviation (0: the paper\'s feedback)')
     parser.add_argument('--encoder-noise-deg', type=float, default=0.0,
                         help='pendulum encoder noise of the true robot, 1 sigma [deg]')
+    parser.add_argument('--calibrate', action='store_true',
+                        help='each robot first calibrates itself (swing-up, free swings, '
+                        'identification, its own table), then juggles with the identified '
+                        'parameters (sbj_sim.calibrated_study)')
+    parser.add_argument('--calibration-out', type=Path, default=None, metavar='DIR',
+                        help='--calibrate: keep each robot\'s identified parameter file and '
+                        'report here (default: a temporary folder per robot)')
     parser.add_argument('--report', type=Path, default=None, help='write a JSON report here')
     parser.add_argument('--plot', type=Path, default=None, help='write a figure (PNG) here')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -706,6 +718,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error(f'--runs must be at least 1, got {args.runs}')
     if args.jobs is None:
         args.jobs = DEFAULT_JOBS
+    if args.calibration_out is not None and not args.calibrate:
+        parser.error('--calibration-out needs --calibrate')
     if args.jobs < 1:
         parser.error(f'--jobs must be at least 1, got {args.jobs}')
     if args.seed < 0:
@@ -789,6 +803,16 @@ def _study(args: argparse.Namespace, argv: Sequence[str]) -> int:
                          feedback=mode, seed=seed, encoder_noise_deg=args.encoder_noise_deg,
                          bias_gain=args.bias_gain))
              for mode in args.feedback for i, (factors, params, seed) in enumerate(draws)]
+    worker: Any = simulate_run
+    jobs: list[Any] = list(tasks)
+    if args.calibrate:
+        from sbj_sim.calibrated_study import CalibratedRunTask, simulate_calibrated_run
+
+        worker = simulate_calibrated_run
+        out = None if args.calibration_out is None else str(args.calibration_out.resolve())
+        jobs = [CalibratedRunTask(task, out_dir=out) for task in tasks]
+        print('monte_carlo: --calibrate: every robot calibrates first (its table from the '
+              'cache of its identified parameters, or built there)')
     outcomes: list[RunOutcome] = []
     sensitivity = period_sensitivity(planning, amplitude, names)
     with open_executor(args.jobs, args.scheduler) as (executor, description):
@@ -796,7 +820,7 @@ def _study(args: argparse.Namespace, argv: Sequence[str]) -> int:
         bar = tqdm(total=len(tasks), unit='run', disable=args.quiet, file=sys.stderr)
         sim_started = time.perf_counter()
         futures: dict[Future[RunOutcome], RunTask] = {
-            executor.submit(simulate_run, task): task for task in tasks}
+            executor.submit(worker, job): task for job, task in zip(jobs, tasks, strict=True)}
         try:
             for future in as_completed(futures):
                 try:
@@ -824,6 +848,12 @@ def _study(args: argparse.Namespace, argv: Sequence[str]) -> int:
     wall = time.perf_counter() - started
     print(format_summary(summaries))
     print(format_influence(table_influence, sensitivity))
+    calibration = None
+    if args.calibrate:
+        from sbj_sim.calibrated_study import format_calibration, summarise_calibration
+
+        calibration = summarise_calibration(outcomes)
+        print(format_calibration(calibration))
     print(f'monte_carlo: {len(outcomes)} runs in {sim_wall:.1f} s on {description} '
           f'({wall:.1f} s wall in all)')
     if args.report is not None:
@@ -835,6 +865,7 @@ def _study(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 'distribution': 'uniform in [1 - spread, 1 + spread), independent',
                 'feedback': list(args.feedback), 'seed': args.seed, 'varied': names,
                 'bias_gain': args.bias_gain, 'encoder_noise_deg': args.encoder_noise_deg,
+                'calibrate': args.calibrate,
                 'hold_tolerance_deg': HOLD_TOLERANCE_DEG, 'final_window_s': FINAL_WINDOW_S,
                 'planning_params': planning.as_dict(), 'params_hash': params_hash(planning),
                 'table': {'path': str(path), 'sha256': ref.sha256, 'how': how,
@@ -842,6 +873,7 @@ def _study(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 'executor': description},
             'wall_s': wall, 'simulation_wall_s': sim_wall,
             'summary': [s.as_dict() for s in summaries],
+            'calibration': calibration,
             'influence': table_influence, 'most_influential': top,
             'half_period_sensitivity_ms_per_percent': sensitivity,
             'runs': [o.as_dict() for o in outcomes],
