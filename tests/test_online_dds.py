@@ -21,6 +21,11 @@ def test_juggles_with_online_feedback(tmp_path: Path) -> None:
         graph.start('deviation', 'sbj_planner', 'deviation_node')
         graph.start('commander', 'sbj_planner', 'commander_node', '-p',
                     'amplitudes_deg:=[20.0]', '-p', 'feedback:=online')
+        # The online commander compiles its two problems first (about 12 s here): the robot
+        # is released once it is up, else the free swing has decayed towards 18 deg by then,
+        # 2 deg outside what the tables and the online solve correct.
+        observer.wait_for(lambda: 'commander node up' in graph.log('commander'), 120.0,
+                          'the commander to come up', graph)
         graph.start('sim', 'sbj_sim', 'sim_node', '-p', 'encoder_noise_deg:=0.01')
         observer.wait_for(lambda: bool(observer.balls), 120.0, 'the ball', graph)
         start = time.monotonic()
