@@ -95,14 +95,19 @@ class Graph:
         return (self.log_dir / f'{name}.log').read_text(errors='replace')
 
 
-def start_planner(graph: Graph, amplitudes_deg: Sequence[float], *commander_args: str) -> None:
-    """Start the table server (tables prebuilt), the deviation node and the commander."""
+def start_planner(graph: Graph, amplitudes_deg: Sequence[float], *commander_args: str,
+                  priority: int = 0) -> None:
+    """Start the table server (tables prebuilt), the deviation node and the commander.
+
+    priority: their SCHED_FIFO priority, as `make demo` gives it (0: the normal scheduler).
+    """
     amplitudes = '[' + ', '.join(f'{a:.1f}' for a in amplitudes_deg) + ']'
+    scheduled = ('-p', f'priority:={priority}') if priority else ()
     graph.start('tables', 'sbj_planner', 'table_server', '-p', f'amplitudes_deg:={amplitudes}',
-                '-p', 'build_missing:=false')
-    graph.start('deviation', 'sbj_planner', 'deviation_node')
+                '-p', 'build_missing:=false', *scheduled)
+    graph.start('deviation', 'sbj_planner', 'deviation_node', *scheduled)
     graph.start('commander', 'sbj_planner', 'commander_node', '-p',
-                f'amplitudes_deg:={amplitudes}', *commander_args)
+                f'amplitudes_deg:={amplitudes}', *commander_args, *scheduled)
 
 
 class Observer:

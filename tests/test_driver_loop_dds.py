@@ -16,6 +16,7 @@ from graph_harness import (
 )
 import numpy as np
 import pytest
+from sbj_bringup.demo import DEFAULT_PRIORITY
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 DROPPED = 2
@@ -25,8 +26,13 @@ DROPPED = 2
 def driver_graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Graph, Observer]]:
     build_tables([20.0])
     with observed_graph(Path(tmp_path_factory.mktemp('driver_logs'))) as (graph, observer):
-        start_planner(graph, [20.0])
-        graph.start('driver', 'sbj_driver', 'driver_node', '-p', 'emulate:=true')
+        # As `make demo` runs the graph: the critical path at SCHED_FIFO priority 5 (the
+        # driver's CAN cycle has its own, 10). At the normal scheduler, on a 2-core VM where
+        # the graph takes a whole core, a node's receive was seen 13-14 ms late and a table
+        # answer then missed its deadline, which this test counts as a broken path.
+        start_planner(graph, [20.0], priority=DEFAULT_PRIORITY)
+        graph.start('driver', 'sbj_driver', 'driver_node', '-p', 'emulate:=true', '-p',
+                    f'priority:={DEFAULT_PRIORITY}')
         observer.wait_for(lambda: bool(observer.balls), 90.0, 'the ball to be dropped in', graph)
         yield graph, observer
 
