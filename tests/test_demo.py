@@ -19,7 +19,10 @@ def test_a_push_that_cannot_happen_fails_the_demo_with_the_step_named(tmp_path: 
     result = subprocess.run(
         ['ros2', 'run', 'sbj_bringup', 'demo', '--out', str(out), '--juggle-s', '2',
          '--peak-amplitude-deg', '21', '--hold-s', '1', '--recovery-s', '1',
-         '--push-request-lead-s', '-0.6', '--foxglove-port', '0'],
+         # -2 s: the demo then always picks the last impact, whose push time is past. With
+         # -0.6 a schedule that arrived late (a slow machine) made it pick the coming impact,
+         # and the push happened.
+         '--push-request-lead-s', '-2.0', '--foxglove-port', '0'],
         capture_output=True, text=True, timeout=600, check=False)
     assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
     assert 'demo: FAILED: step "push (V.C)" did not happen: 3 attempts: refused:' in \
