@@ -40,6 +40,7 @@ import warnings
 
 import casadi as ca
 
+from sbj_model.atomic_file import write_atomically
 from sbj_model.errors import SolverError
 
 __all__ = [
@@ -167,19 +168,6 @@ def _why_refused(library: Path, manifest_path: Path, expected: dict[str, Any]) -
     return None
 
 
-def _write_atomically(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
-    try:
-        with os.fdopen(fd, 'wb') as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 @contextlib.contextmanager
 def _locked(path: Path) -> Iterator[None]:
     with path.open('a') as handle:
@@ -248,9 +236,9 @@ def compiled_function(function: ca.Function, *, cache_dir: Path | None = None,
                           CompiledCodeWarning, stacklevel=2)
             manifest_path.unlink(missing_ok=True)
         binary = _compile(source, chosen, library)
-        _write_atomically(library, binary)
+        write_atomically(library, binary)
         manifest = {**expected, 'library_sha256': _sha256(binary)}
-        _write_atomically(manifest_path,
+        write_atomically(manifest_path,
                           (json.dumps(manifest, indent=1, sort_keys=True) + '\n').encode())
     try:
         return ca.external(name, str(library))

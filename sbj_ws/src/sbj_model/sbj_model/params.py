@@ -10,11 +10,11 @@ import json
 import math
 import os
 from pathlib import Path
-import tempfile
 from typing import Any
 
 import yaml
 
+from sbj_model.atomic_file import write_atomically
 from sbj_model.errors import ParameterError
 
 PACKAGE_NAME = 'sbj_model'
@@ -251,17 +251,7 @@ def save_params(params: ModelParams, path: str | os.PathLike[str], *,
                      f'# {_UNITS[name]}')
     text = '\n'.join(lines) + '\n'
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp',
-                                    dir=target.parent)
-    try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp_name, target)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
+    write_atomically(target, text.encode('utf-8'))
     return target
 
 
